@@ -1,0 +1,48 @@
+# hygromorph: set-up, the default scene, tests and reference runs.
+# `make run` and `make check` install what is missing first (`make setup`, idempotent).
+SHELL := /bin/bash
+VENV ?= .venv
+PYTHON ?= python3
+HYGROMORPH := $(VENV)/bin/hygromorph
+# Debian's FreeFEM looks for plugins in the wrong place (MODEL.md); the driver sets these too.
+export FF_LOADPATH := /usr/lib/freefem++
+export FF_INCLUDEPATH := $(CURDIR)/edp
+# FreeFEM and its plugins; the system libraries the gmsh wheel links (import gmsh fails without)
+APT_PACKAGES := freefem++ libfreefem++ libglu1-mesa libgl1 libxrender1 libxcursor1 libxft2 \
+                libxinerama1 libfontconfig1
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: setup system run check references clean
+
+setup: system $(VENV)/.installed
+
+system:
+	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "make setup: installing Debian packages:$$missing"; \
+	  $(SUDO) apt-get update -q && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q $$missing; \
+	fi
+	@command -v FreeFem++ >/dev/null || { echo "make setup: FreeFem++ is still missing after apt-get" >&2; exit 1; }
+	@test -f $(FF_LOADPATH)/MUMPS_seq.so || { echo "make setup: $(FF_LOADPATH)/MUMPS_seq.so missing (package libfreefem++)" >&2; exit 1; }
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e .
+	$(VENV)/bin/python -c "import gmsh, meshio, numpy, pandas, matplotlib, pytest"
+	touch $@
+
+# Solves the default scene, the paper's Fig. 3(b).
+run: setup
+	$(HYGROMORPH) run cases/fig3b.toml --out results/fig3b
+
+# All tests (regression scenes at draft quality, verification checks); never writes references.
+check: setup
+	$(VENV)/bin/pytest -q tests
+
+# Regenerates the regression references in tests/references/ (review the diff before committing).
+references: setup
+	$(VENV)/bin/python -m hygromorph.references --out tests/references
+
+clean:
+	rm -rf results .pytest_cache

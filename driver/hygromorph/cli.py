@@ -1,0 +1,180 @@
+"""Command line: hygromorph run | material | show.
+
+Exit codes: 0 success, 1 environment or FreeFEM failure, 2 bad input (nothing launched),
+3 the solver did not converge (what it computed is in the output folder).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .freefem import FreeFemError
+from .scene import apply_overrides, load_scene_file, resolve
+from .schema import SceneError
+
+EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 1, 2, 3
+
+
+def _scene_from(args: argparse.Namespace) -> dict[str, Any]:
+    raw: dict[str, Any] = load_scene_file(Path(args.scene)) if getattr(args, "scene", None) else {"name": "default"}
+    overrides = list(args.set or [])
+    if getattr(args, "quality", None):
+        overrides.append(f'mesh.quality="{args.quality}"')
+    return resolve(apply_overrides(raw, overrides))
+
+
+class Progress:
+    """A live status line on stderr from the solver's progress lines."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.verbose = enabled and not sys.stderr.isatty()
+        self.start = time.monotonic()
+
+    def __call__(self, line: str) -> None:
+        elapsed = time.monotonic() - self.start
+        fields = dict(part.split("=", 1) for part in line.split()[1:] if "=" in part)
+        if "load" in fields and "step" in fields:
+            text = (f"[{elapsed:6.0f} s] {fields.get('stage', '')} step {fields['step']}  load {float(fields['load']):.3f}"
+                    f"  newton {fields.get('newton', '?')}  residual {fields.get('residual', '?')}"
+                    f"  rejected {fields.get('rejected', '0')}")
+            try:
+                load = float(fields["load"])
+                if 0 < load < 1:
+                    text += f"  ~{elapsed * (1 - load) / load:.0f} s left on this stage"
+            except ValueError:
+                pass
+        else:
+            text = f"[{elapsed:6.0f} s] " + line.removeprefix("hm-progress ").removeprefix("hm-info ")
+        if self.enabled:
+            sys.stderr.write("\r\033[K" + text[:160])
+            sys.stderr.flush()
+        elif self.verbose:
+            print(text, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import OutputError, run_scene
+
+    scene = _scene_from(args)
+    out = Path(args.out) if args.out else Path("results") / scene["name"]
+    progress = Progress(not args.quiet)
+    try:
+        summary = run_scene(scene, out, progress=progress)
+    except OutputError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    finally:
+        progress.close()
+    print(format_summary(summary))
+    print(f"results: {out}/summary.json, {out}/midline.csv, {out}/history.csv, {out}/shape.vtu; picture: {out}/shape.png")
+    if summary["converged"]:
+        return 0
+    print(f"hygromorph: error: {summary.get('error') or 'the solver did not converge'} (details in {out}/log.txt)",
+          file=sys.stderr)
+    return EXIT_NOT_CONVERGED if summary.get("load_fraction") is not None else EXIT_FAILURE
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    units = summary.get("units", {})
+    rows = []
+    for key, value in summary.items():
+        if key in ("units",):
+            continue
+        if isinstance(value, list):
+            text = "[" + ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value) + "]"
+        elif isinstance(value, float):
+            text = f"{value:.6g}"
+        else:
+            text = str(value)
+        unit = units.get(key, "")
+        rows.append(f"  {key:<24} {text}" + (f" {unit}" if unit else ""))
+    return "\n".join(rows)
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    path = Path(args.dir) / "summary.json"
+    if not path.exists():
+        print(f"hygromorph: error: {path} not found; give a folder written by `hygromorph run`", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(format_summary(json.loads(path.read_text())))
+    return 0
+
+
+def cmd_material(args: argparse.Namespace) -> int:
+    from .material import format_material, material_table
+
+    scene = _scene_from(args)
+    mu = args.mu or [scene["environment"]["mu0"], scene["load"]["mu_ext"]]
+    for value in mu:
+        if value > 0:
+            raise SceneError("--mu", f"{value:g} J/mol is positive", "a chemical potential mu = RT ln(humidity) is <= 0")
+    table = material_table(scene, mu, args.layer)
+    print(table.to_csv(index=False) if args.format == "csv" else format_material(table), end="" if args.format == "csv" else "\n")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hygromorph", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"hygromorph {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def scene_options(p: argparse.ArgumentParser, scene_required: bool) -> None:
+        if scene_required:
+            p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
+        else:
+            p.add_argument("scene", nargs="?", default=None, help="scene file (TOML); default: the built-in default scene")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                       help="override a scene value, e.g. --set layers.top.fiber_angle=30 (repeatable)")
+        p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
+                       help="mesh quality preset (overrides mesh.quality)")
+
+    p = sub.add_parser("run", help="solve a scene", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    scene_options(p, True)
+    p.add_argument("--out", default=None, help="output folder (default: results/<scene name>)")
+    p.add_argument("--quiet", action="store_true", help="no progress line (the full log is in OUT/log.txt)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("material", help="swelling states and moduli C(mu) of the active layer",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    scene_options(p, False)
+    p.add_argument("--mu", type=float, action="append", default=None, metavar="MU",
+                   help="chemical potential in J/mol (repeatable; default: mu0 and the scene's mu_ext)")
+    p.add_argument("--layer", choices=("top", "bottom"), default="top", help="which layer")
+    p.add_argument("--format", choices=("table", "csv"), default="table", help="output format")
+    p.set_defaults(func=cmd_material)
+
+    p = sub.add_parser("show", help="print a run's summary", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("dir", help="output folder of a run")
+    p.set_defaults(func=cmd_show)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SceneError as err:
+        print(f"hygromorph: error in scene: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except FreeFemError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print("hygromorph: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""Structured tetrahedral meshes of the bilayer box with gmsh (MSH 2.2 for FreeFEM's gmshload3).
+
+B = [0, L] x [-W/2, W/2] x [-h_bottom, h_top]. The in-plane rectangle is meshed as a
+transfinite surface with alternating diagonals (no preferred shear direction), then extruded
+through each layer, so every point of the lines y = 0 and y = +-W/2 on z = 0 at a node column is
+a mesh node, the tip point (L, 0, 0) included when the number of elements across is even.
+Physical volumes: 1 top (active) layer, 2 bottom layer. Physical surfaces: 1 clamp face x = 0,
+2 other free faces, 3 tip face x = L (every boundary face is tagged, or gmshload3 drops it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+REGION_TOP, REGION_BOTTOM = 1, 2
+LABEL_CLAMP, LABEL_FREE, LABEL_TIP = 1, 2, 3
+
+
+@dataclass(frozen=True)
+class BoxMesh:
+    """Sizes (m) and element counts of a structured bilayer mesh."""
+
+    length: float
+    width: float
+    thickness_top: float
+    thickness_bottom: float
+    elements_length: int
+    elements_width: int
+    elements_top: int
+    elements_bottom: int
+    clamp_grading: float = 1.0  # ratio of the last to the first element length along x (>= 1)
+
+
+def write_box_mesh(spec: BoxMesh, path: Path) -> Path:
+    """Meshes the box described by `spec` and writes it to `path` (MSH 2.2). Returns `path`."""
+    import gmsh
+
+    L, W = spec.length, spec.width
+    ht, hb = spec.thickness_top, spec.thickness_bottom
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("bilayer")
+        geo = gmsh.model.geo
+        corners = [geo.addPoint(0, -W / 2, 0), geo.addPoint(L, -W / 2, 0),
+                   geo.addPoint(L, W / 2, 0), geo.addPoint(0, W / 2, 0)]
+        bottom_edge = geo.addLine(corners[0], corners[1])
+        tip_edge = geo.addLine(corners[1], corners[2])
+        top_edge = geo.addLine(corners[2], corners[3])
+        clamp_edge = geo.addLine(corners[3], corners[0])
+        loop = geo.addCurveLoop([bottom_edge, tip_edge, top_edge, clamp_edge])
+        plane = geo.addPlaneSurface([loop])
+        # grading: element lengths grow geometrically away from the clamp
+        n_x = spec.elements_length
+        ratio = spec.clamp_grading ** (1.0 / max(n_x - 1, 1))
+        geo.mesh.setTransfiniteCurve(bottom_edge, n_x + 1, "Progression", ratio)
+        geo.mesh.setTransfiniteCurve(top_edge, n_x + 1, "Progression", 1.0 / ratio)
+        geo.mesh.setTransfiniteCurve(tip_edge, spec.elements_width + 1)
+        geo.mesh.setTransfiniteCurve(clamp_edge, spec.elements_width + 1)
+        geo.mesh.setTransfiniteSurface(plane, "Alternate", corners)
+        top = geo.extrude([(2, plane)], 0, 0, ht, numElements=[spec.elements_top])
+        bottom = geo.extrude([(2, plane)], 0, 0, -hb, numElements=[spec.elements_bottom])
+        geo.synchronize()
+        model = gmsh.model
+        model.addPhysicalGroup(3, [t for d, t in top if d == 3], REGION_TOP, name="top")
+        model.addPhysicalGroup(3, [t for d, t in bottom if d == 3], REGION_BOTTOM, name="bottom")
+        tol = 1e-6 * min(ht, hb)
+        clamp, tip, free = [], [], []
+        for dim, tag in model.getEntities(2):
+            x0, y0, z0, x1, y1, z1 = model.getBoundingBox(dim, tag)
+            if abs(z0) < tol and abs(z1) < tol:
+                continue  # the interface z = 0 is interior
+            if x1 < tol:
+                clamp.append(tag)
+            elif x0 > L - tol * (L / min(ht, hb)):
+                tip.append(tag)
+            else:
+                free.append(tag)
+        model.addPhysicalGroup(2, clamp, LABEL_CLAMP, name="clamp")
+        model.addPhysicalGroup(2, free, LABEL_FREE, name="free")
+        model.addPhysicalGroup(2, tip, LABEL_TIP, name="tip")
+        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
+        model.mesh.generate(3)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.msh")
+        gmsh.write(str(tmp))
+        tmp.replace(path)
+    finally:
+        gmsh.finalize()
+    return path

@@ -1,0 +1,55 @@
+"""Regenerates the regression references: `make references` (python -m hygromorph.references).
+
+Runs the paper's steady scenes (Figs. 3-5) at the quality the tests use (draft) and writes
+  tests/references/steady_draft.csv        one row per scene (SI units)
+  tests/references/steady_draft.meta.json  solver versions, scene hashes, date, command
+The tolerances (tests/references/steady_draft.tolerances.csv) are written by hand, not here.
+Review the diff of the CSV before committing it: a reference records what the code computes,
+it is not checked by anything but review.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import tempfile
+from pathlib import Path
+
+from . import __version__
+from .freefem import freefem_version
+from .regression import COLUMNS, STEADY_SCENES, run_scenes, scene_at, write_meta
+from .scene import scene_hash
+
+QUALITY = "draft"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hygromorph.references", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="tests/references", help="folder of the reference files")
+    parser.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="hygromorph-references-") as tmp:
+        table = run_scenes(STEADY_SCENES, QUALITY, Path(tmp), args.jobs)
+    if not table["converged"].all():
+        print("references: some scenes did not converge; nothing written:\n" + table.to_string(), file=sys.stderr)
+        return 1
+    table[["scene", *COLUMNS]].to_csv(out / f"steady_{QUALITY}.csv", index=False, float_format="%.10g")
+    write_meta(out / f"steady_{QUALITY}.meta.json", {
+        "quality": QUALITY,
+        "hygromorph_version": __version__,
+        "freefem_version": freefem_version(),
+        "date": datetime.date.today().isoformat(),
+        "command": "make references",
+        "scene_hashes": {name: scene_hash(scene_at(name, QUALITY), __version__) for name in STEADY_SCENES},
+        "newton_iterations": dict(zip(table["scene"], map(int, table["newton_iterations"]))),
+        "wall_s": dict(zip(table["scene"], map(float, table["wall_s"]))),
+    })
+    print(table.to_string(index=False))
+    print(f"references written to {out}; review `git diff {out}` before committing")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

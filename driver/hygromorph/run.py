@@ -1,0 +1,188 @@
+"""One run: scene -> mesh -> FreeFEM -> raw results -> summary, tables and pictures.
+
+Output folder (SI units everywhere):
+  scene.toml    the fully resolved scene          summary.json  key outputs, named, with units
+  history.csv   one row per accepted load step    midline.csv   lines, frame, k1, k2, tau along X
+  newton.csv    one row per Newton iteration      shape.vtu     ParaView file (Warp By Vector)
+  shape.png     picture of the deformed strip     log.txt       FreeFEM's full console output
+  raw/          FreeFEM's own files (mesh.msh, params.csv, result.csv, lines.csv, ...)
+Every file is written atomically (a temporary file renamed into place): a reader never sees a
+half-written result, and an interrupted or failed run leaves what it computed with
+"converged": false in summary.json.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .freefem import FreeFemError, freefem_version, run_script
+from .mesh import BoxMesh, write_box_mesh
+from .scene import freefem_arguments, scene_hash, to_toml
+from .shapes import midline_frame, shape_measures
+
+SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
+MIN_FREE_BYTES = 50 * 2**20
+
+UNITS = {
+    "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
+    "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
+}
+
+
+class OutputError(RuntimeError):
+    """The output folder cannot take the results; the message says what to change."""
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Writes `text` to `path` through a temporary file in the same folder."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def copy_atomic(src: Path, dst: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def prepare_output(out: Path) -> None:
+    """Creates `out` and checks that it can take a run (writable, some free space)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create the output folder {out}: {err.strerror}; choose another --out") from None
+    if not os.access(out, os.W_OK):
+        raise OutputError(f"the output folder {out} is read-only; choose another --out or fix its permissions")
+    free = shutil.disk_usage(out).free
+    if free < MIN_FREE_BYTES:
+        raise OutputError(f"only {free / 2**20:.0f} MiB free on the disk of {out}; free some space or choose another --out")
+
+
+def read_result(path: Path) -> dict[str, float]:
+    if not path.exists():
+        return {}
+    table = pd.read_csv(path)
+    return {str(k): float(v) for k, v in zip(table["name"], table["value"])}
+
+
+def base_mesh(scene: dict[str, Any]) -> BoxMesh:
+    g, m = scene["geometry"], scene["mesh"]
+    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], m["elements_length"],
+                   m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
+
+
+def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any]) -> dict[str, Any]:
+    converged = bool(result.get("converged", 0)) and run_info["returncode"] == 0 and not run_info["error"]
+    summary: dict[str, Any] = {
+        "scene": scene["name"],
+        "hash": run_info["hash"],
+        "converged": converged,
+        "error": run_info["error"] or None,
+        "load_fraction": result.get("load_fraction"),
+        "tip_displacement": [result[k] for k in ("tip_ux", "tip_uy", "tip_uz")] if "tip_ux" in result else None,
+    }
+    if measures:
+        summary.update({
+            "curvature": [measures["k1"], measures["k2"]],
+            "twist": measures["tau"],
+            "width_curvature": measures["width_curvature"],
+            "helix_radius": measures["helix_radius"],
+            "helix_pitch": measures["helix_pitch"],
+            "turns": measures["turns"],
+            "axial_width": measures["axial_width"],
+            "self_overlap": measures["self_overlap"],
+        })
+        if measures["self_overlap"]:
+            summary.setdefault("warnings", []).append(
+                f"self-overlap: {measures['turns']:.2f} turns with pitch {1e3 * measures['helix_pitch']:.2f} mm below the "
+                f"strip's axial width {1e3 * measures['axial_width']:.2f} mm; the turns pass through each other "
+                "(the model has no contact)")
+    for key in ("dofs", "path_dofs", "element_order", "nested", "load_steps", "rejected_steps",
+                "newton_iterations_path", "newton_iterations_final"):
+        if key in result:
+            summary[key] = int(result[key])
+    if "newton_iterations_path" in result:
+        summary["newton_iterations"] = int(result["newton_iterations_path"] + result["newton_iterations_final"])
+    for key in ("relative_residual", "min_det_F", "max_strain", "elastic_energy", "cpu_s"):
+        if key in result:
+            summary[key] = result[key]
+    summary["wall_s"] = run_info["wall_s"]
+    summary["freefem_version"] = run_info["freefem_version"]
+    summary["hygromorph_version"] = __version__
+    summary["units"] = UNITS
+    return summary
+
+
+def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] | None = None,
+              render: bool = True) -> dict[str, Any]:
+    """Runs a resolved scene into folder `out`; returns the summary (also in summary.json)."""
+    prepare_output(out)
+    raw = out / "raw"
+    if raw.exists():
+        shutil.rmtree(raw)
+    raw.mkdir()
+    version = freefem_version()
+    run_hash = scene_hash(scene, __version__)
+    write_atomic(out / "scene.toml", to_toml(scene))
+    started = {"scene": scene["name"], "hash": run_hash, "converged": False, "error": "running",
+               "hygromorph_version": __version__}
+    write_atomic(out / "summary.json", json.dumps(started, indent=2) + "\n")
+
+    t0 = time.monotonic()
+    mesh_path = write_box_mesh(base_mesh(scene), raw / "mesh.msh")
+    args = freefem_arguments(scene) + ["-hm_mesh_file", str(mesh_path), "-hm_mesh_refine", str(scene["mesh"]["refine"]),
+                                       "-hm_output_dir", str(raw)]
+    error = ""
+    try:
+        ff = run_script(SCRIPTS[scene["mesh"]["order"]], args, raw, out / "log.txt", progress)
+        returncode, error = ff.returncode, ff.error_line
+    except FreeFemError as err:
+        returncode, error = -1, str(err)
+    wall = time.monotonic() - t0
+
+    result = read_result(raw / "result.csv")
+    measures: dict[str, Any] = {}
+    mid_frame = None
+    if (raw / "lines.csv").exists() and result:
+        frame = midline_frame(pd.read_csv(raw / "lines.csv"))
+        measures = shape_measures(frame)
+        write_atomic(out / "midline.csv", frame.to_csv(index=False))
+        row = frame.iloc[len(frame) // 2]
+        mid_frame = np.array([[row[f"{d}_{a}"] for a in "xyz"] for d in ("d1", "d2", "d3")])
+    for name in ("history.csv", "newton.csv", "shape.vtu"):
+        if (raw / name).exists():
+            copy_atomic(raw / name, out / name)
+    if returncode not in (0, 3) and not error:
+        error = f"FreeFEM exited with code {returncode}"
+    summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
+                                                  "wall_s": wall, "freefem_version": version})
+    if render and (out / "shape.vtu").exists() and result:
+        try:
+            from .render import render_shape
+            render_shape(out / "shape.vtu", out / "shape.png", scene, summary, mid_frame)
+        except Exception as err:  # a picture must never cost the results
+            summary.setdefault("warnings", []).append(f"shape.png not written: {err}")
+            print(f"hygromorph: warning: shape.png not written: {err}", file=sys.stderr)
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary

@@ -1,0 +1,242 @@
+"""Scenes: TOML files read with tomllib, checked against the schema, resolved to every value.
+
+A scene file may set any subset of the schema's keys; `resolve` fills in the defaults, applies
+the quality preset and checks every value, raising SceneError with the key to change. A
+resolved scene is a plain nested dict; its identity is the hash of its sorted-key JSON.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .schema import (LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError,
+                     layer_defaults, layer_keys)
+
+META_KEYS = {"name", "description"}
+
+
+def load_scene_file(path: Path) -> dict[str, Any]:
+    """Reads a scene TOML file (no validation)."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise SceneError(str(path), "scene file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(str(path), f"not valid TOML: {err}") from None
+    data.setdefault("name", path.stem)
+    return data
+
+
+def parse_value(text: str) -> Any:
+    """A --set value: TOML syntax (numbers, strings in quotes, booleans), else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(scene: dict[str, Any], assignments: list[str]) -> dict[str, Any]:
+    """Applies `dotted.key=value` assignments to a raw scene (a copy is returned)."""
+    out = copy.deepcopy(scene)
+    for item in assignments:
+        if "=" not in item:
+            raise SceneError(item, "an override must read dotted.key=value", "e.g. --set layers.top.fiber_angle=30")
+        key, _, text = item.partition("=")
+        set_dotted(out, key.strip(), parse_value(text.strip()))
+    return out
+
+
+def set_dotted(scene: dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node = scene
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise SceneError(dotted, f"'{part}' is a value, not a table")
+    node[parts[-1]] = value
+
+
+def get_dotted(scene: dict[str, Any], dotted: str) -> Any:
+    node: Any = scene
+    for part in dotted.split("."):
+        node = node[part]
+    return node
+
+
+def _suggest(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1)
+    return f"did you mean '{close[0]}'?" if close else "allowed: " + ", ".join(sorted(options))
+
+
+def _check_value(dotted: str, key: Key, value: Any) -> Any:
+    if key.kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(dotted, f"expected a number, got {value!r}", key.describe_range())
+        value = float(value)
+        if not math.isfinite(value):
+            raise SceneError(dotted, f"expected a finite number, got {value!r}")
+    elif key.kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise SceneError(dotted, f"expected an integer, got {value!r}", key.describe_range())
+    elif key.kind is str:
+        if not isinstance(value, str):
+            raise SceneError(dotted, f"expected a string, got {value!r}", key.describe_range())
+    if key.choices and value not in key.choices:
+        raise SceneError(dotted, f"{value!r} is not allowed", key.describe_range())
+    if key.low is not None and (value < key.low or (key.low_open and value == key.low)):
+        raise SceneError(dotted, f"{value!r} is out of range", "allowed: " + key.describe_range())
+    if key.high is not None and (value > key.high or (key.high_open and value == key.high)):
+        raise SceneError(dotted, f"{value!r} is out of range", "allowed: " + key.describe_range())
+    return value
+
+
+def _merge_table(dotted: str, keys: dict[str, Key], defaults: dict[str, Any], given: Any) -> dict[str, Any]:
+    if not isinstance(given, dict):
+        raise SceneError(dotted, f"expected a table, got {given!r}")
+    out = dict(defaults)
+    for name, value in given.items():
+        if name not in keys:
+            raise SceneError(f"{dotted}.{name}", "unknown key", _suggest(name, keys))
+        out[name] = _check_value(f"{dotted}.{name}", keys[name], value)
+    return out
+
+
+def resolve(raw: dict[str, Any]) -> dict[str, Any]:
+    """Checks a raw scene and returns it with every value filled in (SceneError if it cannot run)."""
+    sections = set(SCHEMA) | {"layers"} | META_KEYS
+    for name in raw:
+        if name not in sections:
+            raise SceneError(name, "unknown section", _suggest(name, sections))
+    scene: dict[str, Any] = {"name": str(raw.get("name", "scene"))}
+    if "description" in raw:
+        scene["description"] = str(raw["description"])
+    for section, keys in SCHEMA.items():
+        defaults = {k: key.default for k, key in keys.items()}
+        scene[section] = _merge_table(section, keys, defaults, raw.get(section, {}))
+    layers_raw = raw.get("layers", {})
+    if not isinstance(layers_raw, dict):
+        raise SceneError("layers", "expected a table with 'top' and 'bottom'")
+    for name in layers_raw:
+        if name not in LAYER_DEFAULTS:
+            raise SceneError(f"layers.{name}", "unknown layer", _suggest(name, LAYER_DEFAULTS))
+    scene["layers"] = {}
+    for layer, spec in LAYER_DEFAULTS.items():
+        given = layers_raw.get(layer, {})
+        if not isinstance(given, dict):
+            raise SceneError(f"layers.{layer}", f"expected a table, got {given!r}")
+        model = given.get("model", spec["model"])
+        _check_value(f"layers.{layer}.model", layer_keys("active")["model"], model)
+        keys = layer_keys(model)
+        for name in given:
+            if name not in keys:
+                other = layer_keys("passive" if model == "active" else "active")
+                hint = (f"'{name}' belongs to the {'passive' if model == 'active' else 'active'} model"
+                        if name in other else _suggest(name, keys))
+                raise SceneError(f"layers.{layer}.{name}", f"not used by a layer of model '{model}'", hint)
+        scene["layers"][layer] = _merge_table(f"layers.{layer}", keys, layer_defaults(layer, model), given)
+    _apply_quality(scene, raw)
+    _check_consistency(scene)
+    return scene
+
+
+def _apply_quality(scene: dict[str, Any], raw: dict[str, Any]) -> None:
+    mesh = scene["mesh"]
+    explicit = [k for k in QUALITY_KEYS if k in raw.get("mesh", {})]
+    if mesh["quality"] != "custom":
+        if explicit:
+            raise SceneError(f"mesh.{explicit[0]}", f"explicit sizes need mesh.quality = 'custom' (it is '{mesh['quality']}')")
+        mesh.update(QUALITY[mesh["quality"]])
+
+
+def _check_consistency(scene: dict[str, Any]) -> None:
+    g, mesh, load = scene["geometry"], scene["mesh"], scene["load"]
+    if mesh["elements_width"] % 2:
+        raise SceneError("mesh.elements_width", f"{mesh['elements_width']} is odd",
+                         "use an even number so that the mid-line y = 0 is a line of nodes")
+    for layer, n_key in (("top", "elements_top"), ("bottom", "elements_bottom")):
+        h = g[f"thickness_{layer}"] / mesh[n_key]
+        for direction, size in (("length", g["length"] / mesh["elements_length"]),
+                                ("width", g["width"] / mesh["elements_width"])):
+            if size / h > MAX_ASPECT_RATIO:
+                raise SceneError(f"mesh.elements_{direction}",
+                                 f"elements {size / h:.0f} times longer ({direction}) than thick in the {layer} layer",
+                                 f"keep the aspect ratio below {MAX_ASPECT_RATIO:g}: more elements along the "
+                                 f"{direction} or fewer through the layer")
+    models = {layer: scene["layers"][layer]["model"] for layer in ("top", "bottom")}
+    if "active" not in models.values():
+        raise SceneError("layers.top.model", "no active layer: nothing would deform", "set one layer's model to 'active'")
+    if load["kind"] == "steady" and load["mu_ext"] == scene["environment"]["mu0"]:
+        pass  # a valid (trivial) scene: the reference state
+    s = scene["solver"]
+    if s["min_step"] > s["initial_step"]:
+        raise SceneError("solver.min_step", f"{s['min_step']:g} exceeds solver.initial_step = {s['initial_step']:g}")
+    if s["initial_step"] > s["max_step"]:
+        raise SceneError("solver.initial_step", f"{s['initial_step']:g} exceeds solver.max_step = {s['max_step']:g}")
+
+
+def scene_hash(scene: dict[str, Any], solver_version: str) -> str:
+    """Identity of a resolved scene and the solver version (sorted-key JSON, SHA-256, 16 hex digits)."""
+    payload = json.dumps({"scene": {k: v for k, v in scene.items() if k not in META_KEYS},
+                          "solver": solver_version}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def to_toml(scene: dict[str, Any]) -> str:
+    """Writes a resolved scene as TOML (tables of scalars only)."""
+    lines: list[str] = []
+    for key in ("name", "description"):
+        if key in scene:
+            lines.append(f"{key} = {_toml_scalar(scene[key])}")
+
+    def table(prefix: str, values: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in values.items() if not isinstance(v, dict)}
+        if scalars:
+            lines.append("")
+            lines.append(f"[{prefix}]")
+            lines.extend(f"{k} = {_toml_scalar(v)}" for k, v in scalars.items())
+        for k, v in values.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{k}", v)
+
+    for section, values in scene.items():
+        if isinstance(values, dict):
+            table(section, values)
+    return "\n".join(lines) + "\n"
+
+
+def _toml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    return json.dumps(str(value))
+
+
+def freefem_arguments(scene: dict[str, Any]) -> list[str]:
+    """Command-line flags for the FreeFEM scripts (edp/hm_params.idp) from a resolved scene."""
+    args: list[str] = []
+
+    def add(flag_name: str, value: Any) -> None:
+        args.extend([flag_name, value if isinstance(value, str) else repr(value)])
+
+    for section, keys in SCHEMA.items():
+        if section in ("mesh",):
+            continue
+        for name in keys:
+            add("-hm_" + f"{section}_{name}", scene[section][name])
+    for layer in ("top", "bottom"):
+        for name, value in scene["layers"][layer].items():
+            add(f"-hm_layers_{layer}_{name}", value)
+    for name in ("elements_length", "elements_width", "elements_top", "elements_bottom"):
+        add(f"-hm_mesh_{name}", scene["mesh"][name])
+    return args

@@ -1,0 +1,177 @@
+"""The scene schema: every key a scene may set, its type, default, unit and allowed range.
+
+This is the one place where defaults live. The FreeFEM scripts carry the same defaults for
+by-hand runs (edp/hm_params.idp); tests/test_scene.py keeps the two equal. Units are SI
+(m, Pa, J/mol, K, s) with angles in degrees.
+
+The default scene is the paper's Fig. 3(b): a 50 mm x 5 mm x 200 um bilayer, active top layer
+with fibers at 45 degrees and a freely assigned target lambda_par = 1.04, lambda_perp = 1 on a
+passive bottom layer, clamped at x = 0 (Table 1, with R = 8.314 J/(mol K); shared/MODEL.md).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scene key: type, default, unit, bounds (inclusive unless open), choices, meaning."""
+
+    kind: type
+    default: Any
+    unit: str = ""
+    doc: str = ""
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple = ()
+
+    def describe_range(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        parts = []
+        if self.low is not None:
+            parts.append(f"{'>' if self.low_open else '>='} {self.low:g}")
+        if self.high is not None:
+            parts.append(f"{'<' if self.high_open else '<='} {self.high:g}")
+        rng = " and ".join(parts) if parts else "any value"
+        return f"{self.kind.__name__} {rng}" + (f" ({self.unit})" if self.unit else "")
+
+
+def positive(default: float, unit: str, doc: str, high: float | None = None) -> Key:
+    return Key(float, default, unit, doc, low=0.0, low_open=True, high=high)
+
+
+# Layer models. A layer's table holds only the keys its model uses.
+ACTIVE_KEYS = {
+    "model": Key(str, "active", doc="layer model", choices=("active", "passive")),
+    "shear_modulus": positive(30e6, "Pa", "shear modulus G of the dry network (2.2)", high=1e12),
+    "anisotropy": Key(float, 0.2, "", "fiber stiffening gamma (2.2)", low=0.0, high=100.0),
+    "flory_chi": Key(float, 0.2, "", "Flory-Huggins interaction parameter chi (2.3)", low=0.0, high=1.0),
+    "fiber_angle": Key(float, 45.0, "deg", "fiber angle theta from the x axis, about +z", low=-360.0, high=360.0),
+}
+PASSIVE_KEYS = {
+    "model": Key(str, "passive", doc="layer model", choices=("active", "passive")),
+    "shear_modulus": positive(50e6, "Pa", "shear modulus G (5.2)", high=1e12),
+    "lame_modulus": Key(float, 500e6, "Pa", "Lame modulus k (5.2)", low=0.0, high=1e13),
+}
+LAYER_DEFAULTS = {
+    # per layer: the model it has by default and the values its keys take under either model
+    "top": {"model": "active",
+            "active": {"shear_modulus": 30e6, "anisotropy": 0.2, "flory_chi": 0.2, "fiber_angle": 45.0},
+            "passive": {"shear_modulus": 30e6, "lame_modulus": 500e6}},
+    "bottom": {"model": "passive",
+               "active": {"shear_modulus": 50e6, "anisotropy": 0.0, "flory_chi": 0.2, "fiber_angle": 0.0},
+               "passive": {"shear_modulus": 50e6, "lame_modulus": 500e6}},
+}
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "geometry": {
+        "length": positive(0.05, "m", "strip length L along x", high=10.0),
+        "width": positive(0.005, "m", "strip width W along y", high=10.0),
+        "thickness_top": positive(1e-4, "m", "thickness of the top layer (z > 0)", high=1.0),
+        "thickness_bottom": positive(1e-4, "m", "thickness of the bottom layer (z < 0)", high=1.0),
+    },
+    "environment": {
+        "mu0": Key(float, -100.0, "J/mol", "chemical potential of the reference state", low=-1e5, high=0.0, high_open=True),
+        "temperature": positive(293.0, "K", "temperature T", high=1000.0),
+        "gas_constant": positive(8.314, "J/(mol K)", "gas constant R (Table 1 prints 8.134, a typo)", high=100.0),
+        "molar_volume": positive(1e-5, "m^3/mol", "solvent molar volume Omega", high=1.0),
+    },
+    "load": {
+        "kind": Key(str, "target", doc="target: prescribed Cbar (7.1); steady: uniform mu_ext (7.2)",
+                    choices=("target", "steady")),
+        "lambda_par": Key(float, 1.04, "", "target stretch along the fibers (kind = target)", low=0.5, high=2.0),
+        "lambda_perp": Key(float, 1.0, "", "target stretch across the fibers (kind = target)", low=0.5, high=2.0),
+        "mu_ext": Key(float, -30.0, "J/mol", "external chemical potential (kind = steady); mu = RT ln(humidity) <= 0",
+                      low=-1e4, high=0.0),
+    },
+    "boundary": {
+        "support": Key(str, "clamp", doc="clamp: face x = 0 fixed; free: 3-2-1 point supports (no stress)",
+                       choices=("clamp", "free")),
+    },
+    "mesh": {
+        "quality": Key(str, "standard", doc="preset discretisation (see QUALITY); custom: the explicit sizes below",
+                       choices=("draft", "standard", "fine", "custom")),
+        "elements_length": Key(int, 25, "", "elements along the length (quality = custom)", low=1, high=5000),
+        "elements_width": Key(int, 4, "", "elements across the width, even (quality = custom)", low=2, high=1000),
+        "elements_top": Key(int, 1, "", "elements through the top layer (quality = custom)", low=1, high=100),
+        "elements_bottom": Key(int, 1, "", "elements through the bottom layer (quality = custom)", low=1, high=100),
+        "clamp_grading": Key(float, 1.0, "", "last-to-first element length ratio along x (1 = uniform)", low=1.0, high=100.0),
+        "order": Key(int, 2, "", "polynomial order of the displacement (1 locks in bending; 2 or 3) (quality = custom)",
+                     choices=(1, 2, 3)),
+        "refine": Key(int, 1, "", "the final mesh splits each element of the base mesh refine^3 times; the load path "
+                      "is followed on the base mesh (quality = custom)", low=1, high=4),
+    },
+    "solver": {
+        "tolerance": Key(float, 1e-9, "", "final Newton tolerance on ||R|| relative to the full-load residual of the flat strip",
+                         low=1e-14, high=1e-3),
+        "path_tolerance": Key(float, 1e-6, "", "Newton tolerance on the intermediate load steps", low=1e-14, high=1e-2),
+        "increment_tolerance": Key(float, 1e-9, "m", "final Newton: largest last correction of the displacement",
+                                   low=1e-15, high=1e-3),
+        "max_iterations": Key(int, 15, "", "Newton iterations per load step before the step is cut", low=1, high=200),
+        "initial_step": Key(float, 0.01, "", "first load increment (fraction of the load)", low=1e-6, high=1.0),
+        "min_step": Key(float, 1e-4, "", "smallest load increment before the run gives up", low=1e-9, high=1.0),
+        "max_step": Key(float, 0.5, "", "largest load increment", low=1e-6, high=1.0),
+        "max_steps": Key(int, 400, "", "load steps (accepted and rejected) before the run gives up", low=1, high=100000),
+        "predictor": Key(str, "corotational", doc="predictor of each load step",
+                         choices=("corotational", "secant", "none")),
+        "predictor_stations": Key(int, 100, "", "stations along the strip for the corotational predictor", low=4, high=10000),
+        "line_search": Key(str, "energy", doc="Newton line search: accept a step that lowers the energy or the residual "
+                           "(energy), or the residual only (residual)", choices=("energy", "residual")),
+    },
+    "output": {
+        "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
+    },
+}
+
+# Quality presets: the base mesh (elements along the length, across the width, through each
+# layer), the element order and the refinement of the final mesh. Chosen for the paper's
+# 50 mm x 5 mm x 2 x 100 um strips; see the README's accuracy table.
+QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine")
+QUALITY: dict[str, dict[str, int]] = {
+    "draft": {"elements_length": 20, "elements_width": 2, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
+    "standard": {"elements_length": 25, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
+    "fine": {"elements_length": 25, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 2},
+}
+
+# Largest in-plane element size over the layer thickness that P2 elements take without locking
+# or ill-conditioning getting out of hand.
+MAX_ASPECT_RATIO = 60.0
+
+
+def layer_keys(model: str) -> dict[str, Key]:
+    return ACTIVE_KEYS if model == "active" else PASSIVE_KEYS
+
+
+def layer_defaults(layer: str, model: str) -> dict[str, Any]:
+    values = {"model": model}
+    values.update(LAYER_DEFAULTS[layer][model])
+    return values
+
+
+def default_scene() -> dict[str, Any]:
+    """The fully resolved default scene (Fig. 3(b))."""
+    scene: dict[str, Any] = {section: {k: key.default for k, key in keys.items()} for section, keys in SCHEMA.items()}
+    scene["layers"] = {layer: layer_defaults(layer, spec["model"]) for layer, spec in LAYER_DEFAULTS.items()}
+    return scene
+
+
+def flag(section: str, *keys: str) -> str:
+    """FreeFEM flag of a dotted scene key: layers.top.shear_modulus -> -hm_layers_top_shear_modulus."""
+    return "-hm_" + "_".join((section, *keys))
+
+
+@dataclass
+class SceneError(Exception):
+    """A scene that cannot be run; `key` names what to change."""
+
+    key: str
+    message: str
+    hint: str = field(default="")
+
+    def __str__(self) -> str:
+        text = f"{self.key}: {self.message}"
+        return text + (f" ({self.hint})" if self.hint else "")

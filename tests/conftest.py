@@ -1,0 +1,36 @@
+"""Shared fixtures: FreeFEM check scripts and the paper's scenes at draft quality, run once."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from hygromorph.freefem import run_script
+from hygromorph.regression import STEADY_SCENES, run_scenes
+
+REPO = Path(__file__).resolve().parents[1]
+REFERENCES = REPO / "tests" / "references"
+
+
+def run_check(script: str, args: list[str], workdir: Path) -> None:
+    """Runs an edp/ script; fails the test with the end of its log if it does not exit cleanly."""
+    log = workdir / f"{Path(script).stem}.log"
+    ff = run_script(script, args, workdir, log)
+    if ff.returncode != 0:
+        tail = "\n".join(log.read_text().splitlines()[-30:])
+        pytest.fail(f"{script} failed with exit code {ff.returncode}: {ff.error_line}\n{tail}")
+
+
+@pytest.fixture(scope="session")
+def steady_draft(tmp_path_factory) -> tuple[pd.DataFrame, Path]:
+    """The eight steady scenes of Figs. 3-5 at draft quality: (regression rows, folder of runs)."""
+    out = tmp_path_factory.mktemp("steady_draft")
+    return run_scenes(STEADY_SCENES, "draft", out), out
+
+
+@pytest.fixture(scope="session")
+def steady_summaries(steady_draft) -> dict[str, dict]:
+    _, out = steady_draft
+    return {name: json.loads((out / name / "summary.json").read_text()) for name in STEADY_SCENES}

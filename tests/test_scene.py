@@ -1,0 +1,94 @@
+"""Scenes: validation before anything is launched, defaults in one schema, flags the scripts read."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from conftest import REPO, run_check
+from hygromorph.scene import apply_overrides, freefem_arguments, load_scene_file, resolve
+from hygromorph.schema import SceneError, default_scene
+
+BAD_SCENES = {
+    # name: (TOML text, the key the message must name, a fragment of the message)
+    "misspelt key": ("[layers.top]\nfibre_angle = 30.0\n", "layers.top.fibre_angle", "did you mean 'fiber_angle'"),
+    "unknown section": ("[geometri]\nlength = 0.05\n", "geometri", "did you mean 'geometry'"),
+    "wrong type": ('[geometry]\nwidth = "wide"\n', "geometry.width", "expected a number"),
+    "non-positive size": ("[geometry]\nthickness_top = 0.0\n", "geometry.thickness_top", "out of range"),
+    "negative length": ("[geometry]\nlength = -0.05\n", "geometry.length", "out of range"),
+    "no element in a layer": ('[mesh]\nquality = "custom"\nelements_top = 0\n', "mesh.elements_top", "out of range"),
+    "odd width count": ('[mesh]\nquality = "custom"\nelements_width = 3\n', "mesh.elements_width", "odd"),
+    "flat elements": ('[mesh]\nquality = "custom"\nelements_length = 2\n', "mesh.elements_length", "aspect ratio"),
+    "sizes without custom": ("[mesh]\nelements_length = 40\n", "mesh.elements_length", "quality = 'custom'"),
+    "fiber angle": ("[layers.top]\nfiber_angle = 400.0\n", "layers.top.fiber_angle", "out of range"),
+    "mu above 0": ('[load]\nkind = "steady"\nmu_ext = 50.0\n', "load.mu_ext", "out of range"),
+    "chi": ("[layers.top]\nflory_chi = 1.5\n", "layers.top.flory_chi", "out of range"),
+    "gamma": ("[layers.top]\nanisotropy = -0.1\n", "layers.top.anisotropy", "out of range"),
+    "key of the other model": ("[layers.bottom]\nflory_chi = 0.3\n", "layers.bottom.flory_chi", "passive"),
+    "unknown load kind": ('[load]\nkind = "wet"\n', "load.kind", "not allowed"),
+    "no active layer": ('[layers.top]\nmodel = "passive"\n', "layers.top.model", "no active layer"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_is_rejected_with_the_key_to_change_and_nothing_launched(tmp_path, case):
+    text, key, fragment = BAD_SCENES[case]
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "hygromorph", "run", str(scene), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert key in proc.stderr and fragment in proc.stderr, proc.stderr
+    assert not out.exists(), "a rejected scene must not start a run"
+
+
+def test_bad_override_is_rejected_like_a_bad_file(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "hygromorph", "run", str(REPO / "cases" / "fig3a.toml"), "--out",
+                           str(tmp_path / "out"), "--set", "load.lambda_par=abc"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "load.lambda_par" in proc.stderr
+
+
+def test_every_shipped_scene_resolves():
+    for path in sorted((REPO / "cases").glob("*.toml")):
+        scene = resolve(load_scene_file(path))
+        assert scene["name"] == path.stem
+
+
+def test_overrides_use_toml_syntax():
+    scene = resolve(apply_overrides({}, ["layers.top.fiber_angle=30", 'load.kind="steady"', "load.mu_ext=-200"]))
+    assert scene["layers"]["top"]["fiber_angle"] == 30.0 and scene["load"]["kind"] == "steady"
+    with pytest.raises(SceneError):
+        apply_overrides({}, ["no-equals-sign"])
+
+
+def test_freefem_defaults_equal_the_schema_defaults(tmp_path):
+    """A by-hand FreeFem++ run reads the same defaults as the driver's schema (one source of truth)."""
+    run_check("steady.edp", ["-hm_dry_run", "1", "-hm_output_dir", str(tmp_path)], tmp_path)
+    edp = dict(pd.read_csv(tmp_path / "params.csv", dtype=str).itertuples(index=False, name=None))
+    scene = default_scene()
+    scene["mesh"].update({"quality": "custom"})
+    args = freefem_arguments(resolve({"mesh": {"quality": "custom"}}))
+    driver = dict(zip(args[::2], args[1::2]))
+    for flag, value in driver.items():
+        assert flag in edp, f"{flag} is not read by edp/hm_params.idp"
+        if flag in ("-hm_mesh_elements_length", "-hm_mesh_elements_width", "-hm_mesh_elements_top",
+                    "-hm_mesh_elements_bottom"):
+            continue  # the by-hand mesh; the driver always passes its own
+        try:
+            assert float(edp[flag]) == pytest.approx(float(value), rel=1e-12), flag
+        except ValueError:
+            assert edp[flag] == value, flag
+
+
+def test_every_flag_the_driver_passes_is_read_by_the_script(tmp_path):
+    scene = resolve({"layers": {"bottom": {"model": "active"}}, "load": {"kind": "steady"}})
+    args = freefem_arguments(scene)
+    run_check("steady.edp", args + ["-hm_dry_run", "1", "-hm_output_dir", str(tmp_path)], tmp_path)
+    edp = pd.read_csv(tmp_path / "params.csv", dtype=str)
+    read = set(edp["flag"])
+    missing = [f for f in args[::2] if f not in read]
+    assert not missing, f"flags passed but not read (misspelt?): {missing}"

@@ -1,0 +1,54 @@
+"""The steady shapes have the character of the paper's Figs. 3-5 (signs per shared/MODEL.md).
+
+On a cylinder of curvature kappa whose bending direction makes an angle phi with x:
+k1 = kappa cos^2 phi, width_curvature = kappa sin^2 phi, twist = -kappa sin phi cos phi, positive
+kappa meaning the top layer outside. The target scenes lengthen the top layer along the fibers
+(phi = theta, kappa > 0); drying at 75 deg shortens it mostly across them (phi ~ 165 deg, kappa < 0).
+"""
+from __future__ import annotations
+
+
+def test_fig3a_rolls_up_about_the_width_axis_about_2_4_turns(steady_summaries):
+    s = steady_summaries["fig3a"]
+    k1, k2 = s["curvature"]
+    assert k1 > 0
+    assert abs(k2) < 0.01 * k1 and abs(s["twist"]) < 0.01 * k1
+    assert 2.0 < s["turns"] < 2.8
+    assert s["self_overlap"], "2.4 turns of a roll pass through each other (no contact in the model)"
+
+
+def test_fig3b_is_a_helix(steady_summaries):
+    s = steady_summaries["fig3b"]
+    k1, _ = s["curvature"]
+    assert k1 > 0 and s["twist"] < 0 and s["width_curvature"] > 0
+    assert abs(s["twist"]) > 0.5 * k1  # fibers at 45 deg: twist as large as the bend
+    assert s["helix_pitch"] > 0 and not s["self_overlap"]
+
+
+def test_fig3c_is_a_barrel_bent_down_by_the_clamp(steady_summaries):
+    s = steady_summaries["fig3c"]
+    k1, _ = s["curvature"]
+    assert s["width_curvature"] > 0, "the cross-section curls with the top layer outside"
+    assert abs(k1) < 0.05 * s["width_curvature"] and abs(s["twist"]) < 0.05 * s["width_curvature"]
+    tip_uz = s["tip_displacement"][2]
+    assert tip_uz < -1e-3, "the clamp's 3D stress state bends the straight barrel down"
+
+
+def test_fig4_wetting_bends_the_strip_with_the_top_layer_outside(steady_summaries):
+    for name in ("fig4a", "fig4b", "fig4c"):
+        s = steady_summaries[name]
+        assert s["curvature"][0] + s["width_curvature"] > 0, name
+
+
+def test_fig5a_is_a_helix_with_a_narrow_pitch(steady_summaries):
+    s = steady_summaries["fig5a"]
+    k1, _ = s["curvature"]
+    assert k1 < 0 and s["twist"] < 0, "drying shortens the top layer across the fibers at 75 deg"
+    assert abs(s["twist"]) > 0.1 * abs(k1)
+    assert s["turns"] > 1 and not s["self_overlap"]
+
+
+def test_fig5b_coils_onto_itself(steady_summaries):
+    s = steady_summaries["fig5b"]
+    assert s["curvature"][0] < 0
+    assert s["turns"] > 1 and s["self_overlap"]

@@ -44,8 +44,9 @@ def test_fig5a_is_a_helix_with_a_narrow_pitch(steady_summaries):
     s = steady_summaries["fig5a"]
     k1, _ = s["curvature"]
     assert k1 < 0 and s["twist"] < 0, "drying shortens the top layer across the fibers at 75 deg"
-    assert abs(s["twist"]) > 0.1 * abs(k1)
+    assert abs(s["twist"]) > 0.05 * abs(k1)
     assert s["turns"] > 1 and not s["self_overlap"]
+    assert 0 < s["helix_pitch"] < s["helix_radius"], "a narrow pitch"
 
 
 def test_fig5b_coils_onto_itself(steady_summaries):

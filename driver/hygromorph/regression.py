@@ -20,6 +20,8 @@ from .scene import load_scene_file, resolve, apply_overrides
 REPO = Path(__file__).resolve().parents[2]
 CASES = REPO / "cases"
 STEADY_SCENES = ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b")
+# the coils of Fig. 5 and the frustrated wetting of Fig. 4 take longest: start them first
+LONGEST_FIRST = ("fig5b", "fig5a", "fig4a", "fig4b", "fig4c", "fig3b", "fig3c", "fig3a")
 COLUMNS = ("tip_ux", "tip_uy", "tip_uz", "k1", "k2", "tau", "width_curvature", "turns", "dofs")
 
 
@@ -57,9 +59,10 @@ def _run_one(job: tuple[str, str, str]) -> dict[str, Any]:
 def run_scenes(names: tuple[str, ...], quality: str, out: Path, jobs: int | None = None) -> pd.DataFrame:
     """Runs scenes (in parallel, one FreeFEM process per core) and returns their regression rows."""
     jobs = jobs or max(1, min(len(names), os.cpu_count() or 1))
-    work = [(name, quality, str(out)) for name in names]
+    order = sorted(names, key=lambda n: LONGEST_FIRST.index(n) if n in LONGEST_FIRST else -1)
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        rows = list(pool.map(_run_one, work))
+        futures = {name: pool.submit(_run_one, (name, quality, str(out))) for name in order}
+        rows = [futures[name].result() for name in names]
     return pd.DataFrame(rows)
 
 

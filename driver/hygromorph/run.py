@@ -119,7 +119,7 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
                 f"strip's axial width {1e3 * measures['axial_width']:.2f} mm; the turns pass through each other "
                 "(the model has no contact)")
     for key in ("dofs", "path_dofs", "element_order", "nested", "load_steps", "rejected_steps",
-                "newton_iterations_path", "newton_iterations_final"):
+                "newton_iterations_path", "newton_iterations_final", "factorizations"):
         if key in result:
             summary[key] = int(result[key])
     if "newton_iterations_path" in result:

@@ -121,6 +121,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "predictor_stations": Key(int, 100, "", "stations along the strip for the corotational predictor", low=4, high=10000),
         "line_search": Key(str, "energy", doc="Newton line search: accept a step that lowers the energy or the residual "
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
+        "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
+                     "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
     },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),

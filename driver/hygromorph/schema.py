@@ -135,8 +135,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
 QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine")
 QUALITY: dict[str, dict[str, int]] = {
     "draft": {"elements_length": 20, "elements_width": 2, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
-    "standard": {"elements_length": 25, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
-    "fine": {"elements_length": 25, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 2},
+    "standard": {"elements_length": 40, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
+    "fine": {"elements_length": 40, "elements_width": 4, "elements_top": 2, "elements_bottom": 2, "order": 3, "refine": 1},
 }
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking

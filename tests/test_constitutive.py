@@ -53,6 +53,13 @@ def test_moduli_equal_the_finite_difference_hessian_of_the_full_energy(checks, m
     assert rows["error"].max() < 1e-5
 
 
+def test_swelling_potential_derivative_matches_finite_differences(checks):
+    """d mu / d lambda along the target relation, used to differentiate lambdabar(mu)."""
+    rows = checks[checks["check"] == "potential_derivative"]
+    assert len(rows) == len(MU)
+    assert rows["error"].max() < 1e-7
+
+
 def test_the_moduli_check_catches_the_missing_factor_4_of_printed_B1(tmp_path):
     """With the fiber term of (B.1) as printed (no factor 4), the same check fails by far."""
     run_check("checks/constitutive_fd.edp", ["-hm_check_mu", "-100", "-hm_check_angle", "30", "-hm_check_beta_factor", "0.25",

@@ -63,13 +63,6 @@ def set_dotted(scene: dict[str, Any], dotted: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def get_dotted(scene: dict[str, Any], dotted: str) -> Any:
-    node: Any = scene
-    for part in dotted.split("."):
-        node = node[part]
-    return node
-
-
 def _suggest(word: str, options) -> str:
     close = difflib.get_close_matches(word, list(options), n=1)
     return f"did you mean '{close[0]}'?" if close else "allowed: " + ", ".join(sorted(options))
@@ -175,8 +168,6 @@ def _check_consistency(scene: dict[str, Any]) -> None:
     models = {layer: scene["layers"][layer]["model"] for layer in ("top", "bottom")}
     if "active" not in models.values():
         raise SceneError("layers.top.model", "no active layer: nothing would deform", "set one layer's model to 'active'")
-    if load["kind"] == "steady" and load["mu_ext"] == scene["environment"]["mu0"]:
-        pass  # a valid (trivial) scene: the reference state
     s = scene["solver"]
     if s["min_step"] > s["initial_step"]:
         raise SceneError("solver.min_step", f"{s['min_step']:g} exceeds solver.initial_step = {s['initial_step']:g}")

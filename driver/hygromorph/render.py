@@ -124,7 +124,7 @@ def render_shape(vtu: Path, png: Path, scene: dict[str, Any], summary: dict[str,
     _draw(ax2, pts, tris, colors, elev, azim)
     ax2.set_title("along the mid-line's axis", fontsize=9)
     mappable = plt.cm.ScalarMappable(norm=plt.Normalize(vmin, vmax), cmap=cmap)
-    fig.colorbar(mappable, ax=[ax1, ax2], shrink=0.6, label=label, pad=0.02)
+    fig.colorbar(mappable, ax=[ax1, ax2], shrink=0.6, label=label, pad=0.08, fraction=0.03)
     fig.text(0.01, 0.01, caption(scene, summary), fontsize=8)
     png.parent.mkdir(parents=True, exist_ok=True)
     tmp = png.with_name(f".{png.name}.tmp.png")

@@ -99,7 +99,7 @@ def render_shape(vtu: Path, png: Path, scene: dict[str, Any], summary: dict[str,
                  midline_frame_mid: np.ndarray | None = None, size: tuple[float, float] = (11.0, 5.2)) -> Path:
     """Writes `png`: two shaded views of the deformed strip with a colour bar and a caption."""
     pts, _, tris, fields = boundary_surface(vtu)
-    steady = scene.get("load", {}).get("kind") == "steady"
+    steady = scene.get("load", {}).get("kind") in ("steady", "transient")
     name, label = ("c_over_c0", "c / c0 (top layer)") if steady else ("lambda_par", "target lambda_par (top layer)")
     values = fields.get(name, np.ones(len(tris)))
     layer = fields.get("layer", np.full(len(tris), TOP_LAYER))

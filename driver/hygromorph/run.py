@@ -31,11 +31,13 @@ from .scene import freefem_arguments, scene_hash, to_toml
 from .shapes import midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
+TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
 MIN_FREE_BYTES = 50 * 2**20
 
 UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
     "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
+    "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol",
 }
 
 
@@ -124,7 +126,11 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             summary[key] = int(result[key])
     if "newton_iterations_path" in result:
         summary["newton_iterations"] = int(result["newton_iterations_path"] + result["newton_iterations_final"])
-    for key in ("relative_residual", "min_det_F", "max_strain", "elastic_energy", "cpu_s"):
+    for key in ("time_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
+        if key in result:
+            summary[key] = int(result[key])
+    for key in ("relative_residual", "min_det_F", "max_strain", "elastic_energy", "time_reached", "water_mol",
+                "uptake_mol", "cpu_s"):
         if key in result:
             summary[key] = result[key]
     summary["wall_s"] = run_info["wall_s"]
@@ -132,6 +138,30 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
     summary["hygromorph_version"] = __version__
     summary["units"] = UNITS
     return summary
+
+
+def with_step_measures(history: pd.DataFrame, lines_dir: Path) -> pd.DataFrame:
+    """Adds the mean curvatures k1, k2 and twist (1/m) of every accepted step to a transient history."""
+    rows = []
+    for step in history["step"]:
+        path = lines_dir / f"step_{100000 + int(step)}.csv"
+        measures = shape_measures(midline_frame(pd.read_csv(path))) if path.exists() else {}
+        rows.append({"curvature_k1": measures.get("k1"), "curvature_k2": measures.get("k2"), "twist": measures.get("tau")})
+    return pd.concat([history.reset_index(drop=True), pd.DataFrame(rows)], axis=1)
+
+
+def write_series(raw: Path, out: Path) -> None:
+    """ParaView time series: out/series/frame_*.vtu and out/series.pvd (time in s)."""
+    frames = pd.read_csv(raw / "frames.csv")
+    series = out / "series"
+    series.mkdir(exist_ok=True)
+    entries = []
+    for _, row in frames.iterrows():
+        if (raw / row["file"]).exists():
+            copy_atomic(raw / row["file"], series / row["file"])
+            entries.append(f'    <DataSet timestep="{row["t"]:.9g}" part="0" file="series/{row["file"]}"/>')
+    write_atomic(out / "series.pvd", '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                 + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
 
 
 def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] | None = None,
@@ -155,7 +185,9 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
                                        "-hm_output_dir", str(raw)]
     error = ""
     try:
-        ff = run_script(SCRIPTS[scene["mesh"]["order"]], args, raw, out / "log.txt", progress)
+        transient = scene["load"]["kind"] == "transient"
+        script = (TRANSIENT_SCRIPTS if transient else SCRIPTS)[scene["mesh"]["order"]]
+        ff = run_script(script, args, raw, out / "log.txt", progress)
         returncode, error = ff.returncode, ff.error_line
     except FreeFemError as err:
         returncode, error = -1, str(err)
@@ -170,9 +202,16 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         write_atomic(out / "midline.csv", frame.to_csv(index=False))
         row = frame.iloc[len(frame) // 2]
         mid_frame = np.array([[row[f"{d}_{a}"] for a in "xyz"] for d in ("d1", "d2", "d3")])
-    for name in ("history.csv", "newton.csv", "shape.vtu"):
+    for name in ("newton.csv", "shape.vtu"):
         if (raw / name).exists():
             copy_atomic(raw / name, out / name)
+    if (raw / "history.csv").exists():
+        history = pd.read_csv(raw / "history.csv")
+        if (raw / "lines").is_dir():
+            history = with_step_measures(history, raw / "lines")
+        write_atomic(out / "history.csv", history.to_csv(index=False))
+    if (raw / "frames.csv").exists():
+        write_series(raw, out)
     if returncode not in (0, 3) and not error:
         error = f"FreeFEM exited with code {returncode}"
     summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,

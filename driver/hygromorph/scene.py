@@ -168,11 +168,30 @@ def _check_consistency(scene: dict[str, Any]) -> None:
     models = {layer: scene["layers"][layer]["model"] for layer in ("top", "bottom")}
     if "active" not in models.values():
         raise SceneError("layers.top.model", "no active layer: nothing would deform", "set one layer's model to 'active'")
+    if load["kind"] == "transient":
+        _check_transient(scene)
     s = scene["solver"]
     if s["min_step"] > s["initial_step"]:
         raise SceneError("solver.min_step", f"{s['min_step']:g} exceeds solver.initial_step = {s['initial_step']:g}")
     if s["initial_step"] > s["max_step"]:
         raise SceneError("solver.initial_step", f"{s['initial_step']:g} exceeds solver.max_step = {s['max_step']:g}")
+
+
+def _check_transient(scene: dict[str, Any]) -> None:
+    layers, mesh, s = scene["layers"], scene["mesh"], scene["solver"]
+    if layers["top"]["model"] != "active" or layers["bottom"]["model"] != "passive":
+        raise SceneError("layers.bottom.model", "a transient scene needs an active top layer on a passive bottom layer",
+                         "the coupled solver has mu unknowns in the top layer only (section 5)")
+    if scene["boundary"]["support"] != "clamp":
+        raise SceneError("boundary.support", "a transient scene is clamped at x = 0", "set boundary.support = 'clamp'")
+    if mesh["order"] == 1:
+        raise SceneError("mesh.order", "P1 locks in bending and leaves mu no interior node", "use mesh.order = 2 or 3")
+    if mesh["order"] == 2 and mesh["elements_top"] * mesh["refine"] < 2:
+        raise SceneError("mesh.elements_top", "with mesh.order = 2 (mu in P1) one element through the top layer leaves "
+                         "mu no node inside it", "use mesh.elements_top >= 2, or mesh.order = 3 (mu in P2)")
+    if s["min_time_step"] > s["initial_time_step"]:
+        raise SceneError("solver.min_time_step", f"{s['min_time_step']:g} s exceeds solver.initial_time_step = "
+                         f"{s['initial_time_step']:g} s")
 
 
 def scene_hash(scene: dict[str, Any], solver_version: str) -> str:

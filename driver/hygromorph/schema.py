@@ -51,6 +51,9 @@ ACTIVE_KEYS = {
     "anisotropy": Key(float, 0.2, "", "fiber stiffening gamma (2.2)", low=0.0, high=100.0),
     "flory_chi": Key(float, 0.2, "", "Flory-Huggins interaction parameter chi (2.3)", low=0.0, high=1.0),
     "fiber_angle": Key(float, 45.0, "deg", "fiber angle theta from the x axis, about +z", low=-360.0, high=360.0),
+    "diffusivity": positive(1e-5, "m^2/s", "solvent diffusivity D (load.kind = transient)", high=1.0),
+    "mobility": Key(str, "deformation", doc="mobility M (load.kind = transient): deformation, M = D c / (R T) C^-1 "
+                    "(MODEL.md); constant, M = D c0 / (R T) I", choices=("deformation", "constant")),
 }
 PASSIVE_KEYS = {
     "model": Key(str, "passive", doc="layer model", choices=("active", "passive")),
@@ -60,10 +63,12 @@ PASSIVE_KEYS = {
 LAYER_DEFAULTS = {
     # per layer: the model it has by default and the values its keys take under either model
     "top": {"model": "active",
-            "active": {"shear_modulus": 30e6, "anisotropy": 0.2, "flory_chi": 0.2, "fiber_angle": 45.0},
+            "active": {"shear_modulus": 30e6, "anisotropy": 0.2, "flory_chi": 0.2, "fiber_angle": 45.0,
+                       "diffusivity": 1e-5, "mobility": "deformation"},
             "passive": {"shear_modulus": 30e6, "lame_modulus": 500e6}},
     "bottom": {"model": "passive",
-               "active": {"shear_modulus": 50e6, "anisotropy": 0.0, "flory_chi": 0.2, "fiber_angle": 0.0},
+               "active": {"shear_modulus": 50e6, "anisotropy": 0.0, "flory_chi": 0.2, "fiber_angle": 0.0,
+                          "diffusivity": 1e-5, "mobility": "deformation"},
                "passive": {"shear_modulus": 50e6, "lame_modulus": 500e6}},
 }
 
@@ -81,12 +86,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "molar_volume": positive(1e-5, "m^3/mol", "solvent molar volume Omega", high=1.0),
     },
     "load": {
-        "kind": Key(str, "target", doc="target: prescribed Cbar (7.1); steady: uniform mu_ext (7.2)",
-                    choices=("target", "steady")),
+        "kind": Key(str, "target", doc="target: prescribed Cbar (7.1); steady: uniform mu_ext (7.2); transient: "
+                    "mu_ext(t) on the active layer's boundary, diffusion coupled to deformation (7.3)",
+                    choices=("target", "steady", "transient")),
         "lambda_par": Key(float, 1.04, "", "target stretch along the fibers (kind = target)", low=0.5, high=2.0),
         "lambda_perp": Key(float, 1.0, "", "target stretch across the fibers (kind = target)", low=0.5, high=2.0),
         "mu_ext": Key(float, -30.0, "J/mol", "external chemical potential (kind = steady); mu = RT ln(humidity) <= 0",
                       low=-1e4, high=0.0),
+        "profile": Key(str, "ramp", doc="mu_ext(t) (kind = transient): ramp, linear from mu0 to mu_ext over ramp_time; "
+                       "step, mu_ext from t = 0; sine, mu0 + (mu_ext - mu0) sin^2(pi t / period)",
+                       choices=("ramp", "step", "sine")),
+        "ramp_time": positive(600.0, "s", "duration of the ramp (profile = ramp)", high=1e9),
+        "period": positive(86400.0, "s", "period of the humidity cycle (profile = sine)", high=1e9),
+        "end_time": positive(3600.0, "s", "last time; ramps and steps stop earlier once mu has settled", high=1e10),
     },
     "boundary": {
         "support": Key(str, "clamp", doc="clamp: face x = 0 fixed; free: 3-2-1 point supports (no stress)",
@@ -123,9 +135,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
+        "time_tolerance": Key(float, 1e-3, "", "transient: local error per time step (backward Euler), on mu relative "
+                              "to |mu_ext - mu0| and on J relative to its free-swelling change", low=1e-8, high=0.5),
+        "initial_time_step": positive(1.0, "s", "transient: first time step", high=1e9),
+        "min_time_step": positive(1e-6, "s", "transient: smallest time step before the run gives up", high=1e9),
+        "max_time_step": positive(600.0, "s", "transient: largest time step", high=1e10),
+        "settle_tolerance": Key(float, 1e-4, "", "transient: mu has settled when max |mu - mu_ext| <= this times "
+                                "|mu_ext - mu0| (after the ramp)", low=1e-12, high=0.5),
     },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
+        "frames": Key(int, 12, "", "transient: states saved for ParaView (series.pvd), evenly spaced in time", low=2, high=10000),
     },
 }
 

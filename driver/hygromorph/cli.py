@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | show.
+"""Command line: hygromorph run | material | show | figures.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure, 2 bad input (nothing launched),
 3 the solver did not converge (what it computed is in the output folder).
@@ -84,21 +84,96 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_NOT_CONVERGED if summary.get("load_fraction") is not None else EXIT_FAILURE
 
 
+SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
+    ("shape", (
+        ("tip_displacement", "ux, uy, uz of the point (L, 0, 0)"),
+        ("curvature", "k1 (bending about the width axis), k2 (in the strip's plane)"),
+        ("twist", "tau, rate of rotation of the cross-section about the mid-line"),
+        ("width_curvature", "curl of the cross-section (a barrel)"),
+        ("helix_radius", "radius of the helix of the mid-line"),
+        ("helix_pitch", "rise per turn along the helix axis"),
+        ("turns", "turns of the mid-line about the helix axis"),
+        ("axial_width", "span of the strip along the helix axis"),
+        ("self_overlap", "successive turns pass through each other (no contact)"),
+        ("elastic_energy", "stored elastic energy"),
+        ("min_det_F", "smallest volume ratio"),
+        ("max_strain", "largest principal Green-Lagrange strain"),
+    )),
+    ("solver", (
+        ("converged", "final Newton iteration met the tolerances"),
+        ("load_fraction", "fraction of the load reached"),
+        ("relative_residual", "final residual relative to the flat strip's"),
+        ("dofs", "unknowns of the final mesh"),
+        ("path_dofs", "unknowns of the mesh the load path was followed on"),
+        ("element_order", "polynomial order of the displacement"),
+        ("nested", "1: load path on the base mesh, final solve on the refined one"),
+        ("load_steps", "accepted load steps"),
+        ("rejected_steps", "load steps cut and retried"),
+        ("newton_iterations", "Newton iterations in all"),
+        ("newton_iterations_path", "on the load path"),
+        ("newton_iterations_final", "on the final mesh"),
+        ("factorizations", "tangent factorisations"),
+        ("error", "what went wrong"),
+    )),
+    ("run", (
+        ("scene", "scene name"),
+        ("hash", "identity of the resolved scene and solver version"),
+        ("wall_s", "elapsed time"),
+        ("cpu_s", "FreeFEM's CPU time"),
+        ("freefem_version", ""),
+        ("hygromorph_version", ""),
+    )),
+)
+SHOWN_IN_MM = {"m"}  # lengths are printed in mm (summary.json keeps SI)
+
+
+def _format_value(value: Any, unit: str) -> tuple[str, str]:
+    """A summary value as text, and the unit it is printed in."""
+    scale = 1e3 if unit in SHOWN_IN_MM else 1.0
+    shown_unit = "mm" if unit in SHOWN_IN_MM else unit
+
+    def one(v: Any) -> str:
+        if isinstance(v, bool):
+            return "yes" if v else "no"
+        if isinstance(v, float):
+            return f"{v * scale:.5g}"
+        if isinstance(v, int):
+            return str(v)
+        return "-" if v is None else str(v)
+
+    if isinstance(value, list):
+        return "(" + ", ".join(one(v) for v in value) + ")", shown_unit
+    if value is None:
+        return "-", ""
+    return one(value), shown_unit if not isinstance(value, (bool, str)) else ""
+
+
 def format_summary(summary: dict[str, Any]) -> str:
+    """A run's summary as an aligned table: group, name, value, unit (lengths in mm), meaning."""
     units = summary.get("units", {})
-    rows = []
-    for key, value in summary.items():
-        if key in ("units",):
-            continue
-        if isinstance(value, list):
-            text = "[" + ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value) + "]"
-        elif isinstance(value, float):
-            text = f"{value:.6g}"
-        else:
-            text = str(value)
-        unit = units.get(key, "")
-        rows.append(f"  {key:<24} {text}" + (f" {unit}" if unit else ""))
-    return "\n".join(rows)
+    known = {key for _, rows in SUMMARY_GROUPS for key, _ in rows} | {"units", "warnings"}
+    groups = [(group, [(key, meaning) for key, meaning in rows if key in summary]) for group, rows in SUMMARY_GROUPS]
+    other = [(key, "") for key in summary if key not in known]
+    if other:
+        groups.append(("other", other))
+    table = []
+    for group, rows in groups:
+        for key, meaning in rows:
+            text, unit = _format_value(summary[key], units.get(key, ""))
+            table.append((group, key, text, unit, meaning))
+    name_w = max((len(r[1]) for r in table), default=4)
+    value_w = max((len(r[2]) for r in table), default=5)
+    unit_w = max((len(r[3]) for r in table), default=4)
+    lines = []
+    current = None
+    for group, key, text, unit, meaning in table:
+        if group != current:
+            lines.append(f"{group}:")
+            current = group
+        lines.append(f"  {key:<{name_w}}  {text:>{value_w}}  {unit:<{unit_w}}  {meaning}".rstrip())
+    for warning in summary.get("warnings", []) or []:
+        lines.append(f"warning: {warning}")
+    return "\n".join(lines)
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -107,6 +182,20 @@ def cmd_show(args: argparse.Namespace) -> int:
         print(f"hygromorph: error: {path} not found; give a folder written by `hygromorph run`", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(format_summary(json.loads(path.read_text())))
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    from .figures import FIGURES, make_figures
+    from .run import OutputError
+
+    names = getattr(args, "figure", None) or list(FIGURES)
+    try:
+        pngs = make_figures(names, getattr(args, "quality", None), Path(args.runs), Path(args.out), quiet=args.quiet)
+    except OutputError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    print("figures: " + ", ".join(str(p) for p in pngs))
     return 0
 
 
@@ -157,6 +246,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="print a run's summary", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("dir", help="output folder of a run")
     p.set_defaults(func=cmd_show)
+
+    from .figures import FIGURES
+
+    p = sub.add_parser("figures", help="the paper's Figs. 3-5 as multi-panel PNGs from the shipped scenes",
+                       description="Runs the shipped scenes of each figure (cases/*.toml), reusing a run folder "
+                       "whose summary.json has the resolved scene's hash, and writes OUT/<figure>.png.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", default="results/figures", help="folder for fig3.png, fig4.png, fig5.png")
+    p.add_argument("--quality", choices=("draft", "standard", "fine"), default=argparse.SUPPRESS,
+                   help="mesh quality preset for every scene (default: each scene's mesh.quality)")
+    p.add_argument("--from", dest="runs", default="results", metavar="RUNS_DIR",
+                   help="run folders to reuse (RUNS_DIR/<scene> or RUNS_DIR/<scene>-<quality>); missing runs are "
+                   "written to RUNS_DIR/<scene>-<quality>")
+    p.add_argument("--figure", action="append", choices=tuple(FIGURES), default=argparse.SUPPRESS,
+                   help="only this figure (repeatable; default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=cmd_figures)
     return parser
 
 

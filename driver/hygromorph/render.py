@@ -42,10 +42,10 @@ from .shapes import midline_frame, shape_measures  # noqa: E402
 TOP_LAYER = 1
 GREY = np.array([0.70, 0.70, 0.70, 1.0])
 FIELD_LABELS = {
-    "lambda_par": "target stretch along the fibers, lambda_par (top layer)",
-    "c_over_c0": "moisture content c / c0 (top layer)",
-    "lambda_perp": "target stretch across the fibers, lambda_perp (top layer)",
-    "det_F": "volume ratio det F (top layer)",
+    "lambda_par": r"target stretch along the fibers $\bar\lambda_\parallel$ (top layer)",
+    "c_over_c0": r"moisture content $c\,/\,c_0$ (top layer)",
+    "lambda_perp": r"target stretch across the fibers $\bar\lambda_\perp$ (top layer)",
+    "det_F": r"volume ratio $\det F$ (top layer)",
 }
 CHARACTER_TILT_DEG = 35.0          # how far the character view leans towards the helix axis
 DEFAULT_VIEW = (28.0, -58.0)      # (elevation, azimuth) in degrees for strips with no axis
@@ -326,32 +326,53 @@ def is_helical(summary: dict[str, Any]) -> bool:
     return abs(summary.get("twist") or 0.0) >= 0.05 * math.hypot(*curvature)
 
 
-def caption(scene: dict[str, Any], summary: dict[str, Any], with_name: bool = True) -> str:
-    """One line: scene name and key outputs (tip displacement in mm, curvatures in 1/m, pitch in mm)."""
-    parts = [scene.get("name", "scene")] if with_name else []
+def caption_lines(summary: dict[str, Any]) -> list[str]:
+    """Key outputs, one kind per line: tip displacement (mm), curvatures and twist (1/m), helix (mm)."""
+    lines = []
     tip = summary.get("tip_displacement")
     if tip:
-        parts.append("tip u = (" + ", ".join(f"{1e3 * v:.1f}" for v in tip) + ") mm")
+        lines.append("tip u = (" + ", ".join(f"{1e3 * v:.1f}" for v in tip) + ") mm")
     if summary.get("curvature") is not None:
         k1, k2 = summary["curvature"]
-        parts.append(f"k1 = {_number(k1)}, k2 = {_number(k2)}, twist = {_number(summary['twist'])} 1/m")
+        text = f"k1 = {_number(k1)}, k2 = {_number(k2)}, twist = {_number(summary['twist'])}"
         if abs(summary.get("width_curvature") or 0.0) >= 1.0:
-            parts.append(f"width curvature = {_number(summary['width_curvature'])} 1/m")
+            text += f", width curv. = {_number(summary['width_curvature'])}"
+        lines.append(text + " 1/m")
+    helix = []
     if is_helical(summary):
-        parts.append(f"pitch = {1e3 * summary['helix_pitch']:.1f} mm, radius = {1e3 * summary['helix_radius']:.1f} mm")
+        helix.append(f"pitch = {1e3 * summary['helix_pitch']:.1f} mm, radius = {1e3 * summary['helix_radius']:.1f} mm")
     if (summary.get("turns") or 0.0) >= 0.05:
-        parts.append(f"{summary['turns']:.2f} turns")
-    if summary.get("self_overlap"):
-        parts.append("turns overlap (no contact)")
+        helix.append(f"{summary['turns']:.2f} turns" + (", overlapping (no contact)" if summary.get("self_overlap") else ""))
+    if helix:
+        lines.append(", ".join(helix))
     if not summary.get("converged", False):
-        parts.append(f"NOT CONVERGED (load fraction {summary.get('load_fraction')})")
-    return "   ".join(parts)
+        lines.append(f"NOT CONVERGED (load fraction {summary.get('load_fraction')})")
+    return lines
 
 
-def _save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
+def caption(scene: dict[str, Any], summary: dict[str, Any]) -> str:
+    """One line: the scene's name and its key outputs."""
+    return "   ".join([scene.get("name", "scene"), *caption_lines(summary)])
+
+
+def _number(value: float) -> str:
+    """A curvature or twist in 1/m for a caption: integers above 10, one decimal below, no '-0'."""
+    text = f"{value:.0f}" if abs(value) >= 10 else f"{value:.1f}"
+    return "0" if float(text) == 0 else text
+
+
+def _temporary_beside(path: Path) -> Path:
+    """An empty temporary file in the folder of `path`, readable by all as a picture should be."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
+    os.chmod(tmp, 0o644)
+    return Path(tmp)
+
+
+def _save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
+    """Saves a figure through a temporary file renamed into place, and closes it."""
+    tmp = _temporary_beside(path)
     try:
         fig.savefig(tmp, **kwargs)
         os.replace(tmp, path)
@@ -361,12 +382,6 @@ def _save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
     finally:
         plt.close(fig)
     return path
-
-
-def _number(value: float) -> str:
-    """A curvature or twist in 1/m for a caption: integers above 10, one decimal below, no '-0'."""
-    text = f"{value:.0f}" if abs(value) >= 10 else f"{value:.1f}"
-    return "0" if float(text) == 0 else text
 
 
 def render_shape(vtu: Path, png: Path, scene: dict[str, Any], summary: dict[str, Any],
@@ -431,7 +446,7 @@ def render_panels(panels: Sequence[Panel], png: Path, title: str = "", columns: 
     for i, (panel, surface) in enumerate(zip(panels, surfaces)):
         r, c = divmod(i, columns)
         x0, y0 = c * cell_w, top - (r + 1) * cell_h
-        ax = fig.add_axes((x0, y0 + 0.16 * cell_h, cell_w, 0.78 * cell_h), projection="3d")
+        ax = fig.add_axes((x0, y0 + 0.2 * cell_h, cell_w, 0.72 * cell_h), projection="3d")
         view = panel.view or character_view(shape_axis(surface))
         draw_surface(ax, surface, panel.field, norms[panel.field], cmap, view, limits)
         fig.text(x0 + 0.5 * cell_w, y0 + 0.97 * cell_h, panel.title, ha="center", va="top", fontsize=10)
@@ -474,9 +489,7 @@ def render_animation(frames: Sequence[tuple[Path, float, float]], out_gif: Path,
         fig.text(0.02, 0.97, title, fontsize=9, va="top")
     label = fig.text(0.02, 0.03, "", fontsize=10)
     ax = fig.add_axes((0.0, 0.08, 0.86, 0.84), projection="3d")
-    out_gif.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_gif.parent, prefix=f".{out_gif.stem}.", suffix=".gif")
-    os.close(fd)
+    tmp = _temporary_beside(out_gif)
     try:
         writer = PillowWriter(fps=fps)
         with writer.saving(fig, tmp, dpi=90):

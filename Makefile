@@ -12,7 +12,7 @@ APT_PACKAGES := freefem++ libfreefem++ libglu1-mesa libgl1 libxrender1 libxcurso
                 libxinerama1 libfontconfig1
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup system run check references clean
+.PHONY: setup system run check references figures clean
 
 setup: system $(VENV)/.installed
 
@@ -43,6 +43,11 @@ check: setup
 # Regenerates the regression references in tests/references/ (review the diff before committing).
 references: setup
 	$(VENV)/bin/python -m hygromorph.references --out tests/references
+
+# The paper's Figs. 3-5 as results/figures/fig3.png ... from the shipped scenes; runs found in results/
+# with the same scene hash are reused. QUALITY=draft for a quick look (default: each scene's own).
+figures: setup
+	$(HYGROMORPH) figures --out results/figures --from results $(if $(QUALITY),--quality $(QUALITY))
 
 clean:
 	rm -rf results .pytest_cache

@@ -118,7 +118,7 @@ def test_a_figure_panel_png_has_one_panel_per_shape_and_a_colour_bar_per_field(t
               Panel(tiny_runs["wetting"] / "shape.vtu", "(b) wetting", "c_over_c0", "tip u = ...")]
     png = render_panels(panels, tmp_path / "fig.png", title="two tiny strips")
     with Image.open(png) as image:
-        width, height = (4.4 * 2 + 0.9 * 2) * DPI, (4.0 + 0.45) * DPI
+        width, height = (4.4 * 2 + 1.0 * 2) * DPI, (4.0 + 0.45) * DPI
         assert image.format == "PNG" and abs(image.size[0] - width) <= 1 and abs(image.size[1] - height) <= 1
         assert_picture(image)
         left, right = image.crop((0, 0, int(4.4 * DPI), image.size[1])), image.crop(

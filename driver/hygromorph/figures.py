@@ -92,9 +92,11 @@ def make_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
         scene, summary, folder = ensure_run(scene_name, quality, runs, say)
         if not (folder / "shape.vtu").exists():
             raise RuntimeError(f"{scene_name}: no shape.vtu in {folder} ({summary.get('error')})")
-        panels.append(Panel(folder / "shape.vtu", title, field_of(scene), "\n".join(caption_lines(summary))))
+        panels.append(Panel(folder / "shape.vtu", title, field_of(scene), "\n".join(caption_lines(summary)),
+                            end_view=True))
     quality_note = f"{quality} quality" if quality else "each scene's mesh quality"
-    png = render_panels(panels, out / f"{figure.name}.png", title=f"{figure.title}   [{quality_note}]")
+    png = render_panels(panels, out / f"{figure.name}.png", title=f"{figure.title}   [{quality_note}]",
+                        panel_size=(5.0, 4.0))
     say(f"{figure.name}: {png}")
     return png
 

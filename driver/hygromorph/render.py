@@ -48,7 +48,7 @@ FIELD_LABELS = {
     "det_F": r"volume ratio $\det F$ (top layer)",
 }
 CHARACTER_TILT_DEG = 35.0          # how far the character view leans towards the helix axis
-DEFAULT_VIEW = (28.0, -58.0)      # (elevation, azimuth) in degrees for strips with no axis
+DEFAULT_VIEW = (24.0, -40.0)      # (elevation, azimuth) in degrees for strips with no axis
 MIN_TURNS_FOR_AXIS = 0.08         # below this the mid-line is treated as straight
 DPI = 110
 
@@ -278,7 +278,7 @@ def _screen_axis(direction: np.ndarray, points: np.ndarray) -> tuple[np.ndarray,
     k = int(np.argmax(np.abs(direction)))
     if abs(direction[k]) > 0.98:  # along a lab axis: show its own coordinate
         return points[:, k], f"{'xyz'[k]} (mm)", bool(direction[k] < 0)
-    return points @ direction, "mm, in the plane normal to the axis", False
+    return points @ direction, "mm", False
 
 
 def draw_projection(ax: Any, surface: Surface, name: str, norm: Normalize, cmap: Colormap, axis: np.ndarray) -> None:
@@ -420,6 +420,7 @@ class Panel:
     field: str = "c_over_c0"
     caption: str = ""                       # a line under the shape (key outputs)
     view: tuple[float, float] | None = None  # (elev, azim); default: the shape's character view
+    end_view: bool = False                   # add a small view along the helix axis (or the strip)
 
 
 def render_panels(panels: Sequence[Panel], png: Path, title: str = "", columns: int | None = None,
@@ -437,7 +438,7 @@ def render_panels(panels: Sequence[Panel], png: Path, title: str = "", columns: 
     cmap = colormap()
     columns = columns or min(len(panels), 3)
     rows = math.ceil(len(panels) / columns)
-    bar = 0.9
+    bar = 1.0
     width, height = panel_size[0] * columns + bar * len(fields), panel_size[1] * rows + (0.45 if title else 0.1)
     fig = plt.figure(figsize=(width, height), dpi=DPI)
     top = 1.0 - (0.45 / height if title else 0.02)
@@ -446,9 +447,17 @@ def render_panels(panels: Sequence[Panel], png: Path, title: str = "", columns: 
     for i, (panel, surface) in enumerate(zip(panels, surfaces)):
         r, c = divmod(i, columns)
         x0, y0 = c * cell_w, top - (r + 1) * cell_h
-        ax = fig.add_axes((x0, y0 + 0.2 * cell_h, cell_w, 0.72 * cell_h), projection="3d")
-        view = panel.view or character_view(shape_axis(surface))
-        draw_surface(ax, surface, panel.field, norms[panel.field], cmap, view, limits)
+        axis = shape_axis(surface)
+        main_w = 0.70 if panel.end_view else 1.0
+        ax = fig.add_axes((x0, y0 + 0.2 * cell_h, main_w * cell_w, 0.72 * cell_h), projection="3d")
+        draw_surface(ax, surface, panel.field, norms[panel.field], cmap, panel.view or character_view(axis), limits)
+        if panel.end_view:
+            inset = fig.add_axes((x0 + 0.78 * cell_w, y0 + 0.36 * cell_h, 0.20 * cell_w, 0.36 * cell_h))
+            draw_projection(inset, surface, panel.field, norms[panel.field], cmap, axial_direction(axis, surface))
+            inset.set_title("along the axis" if axis is not None else "along the strip", fontsize=7)
+            inset.tick_params(labelsize=5)
+            inset.xaxis.label.set_fontsize(6)
+            inset.yaxis.label.set_fontsize(6)
         fig.text(x0 + 0.5 * cell_w, y0 + 0.97 * cell_h, panel.title, ha="center", va="top", fontsize=10)
         if panel.caption:
             fig.text(x0 + 0.5 * cell_w, y0 + 0.03 * cell_h, panel.caption, ha="center", va="bottom", fontsize=7,

@@ -186,13 +186,13 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
-    from .figures import FIGURES, make_figures
+    from .figures import FIGURES, FigureError, make_figures
     from .run import OutputError
 
     names = getattr(args, "figure", None) or list(FIGURES)
     try:
         pngs = make_figures(names, getattr(args, "quality", None), Path(args.runs), Path(args.out), quiet=args.quiet)
-    except OutputError as err:
+    except (OutputError, FigureError) as err:
         print(f"hygromorph: error: {err}", file=sys.stderr)
         return EXIT_FAILURE
     print("figures: " + ", ".join(str(p) for p in pngs))

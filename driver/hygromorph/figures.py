@@ -26,6 +26,10 @@ from .render import Panel, caption_lines, field_of, render_panels
 from .scene import apply_overrides, load_scene_file, resolve, scene_hash
 
 
+class FigureError(RuntimeError):
+    """A figure cannot be drawn (a scene left no shape); the message names the scene and its log."""
+
+
 @dataclass(frozen=True)
 class Figure:
     """One figure of the paper: its title and its panels as (scene name, panel title)."""
@@ -91,7 +95,8 @@ def make_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
     for scene_name, title in figure.panels:
         scene, summary, folder = ensure_run(scene_name, quality, runs, say)
         if not (folder / "shape.vtu").exists():
-            raise RuntimeError(f"{scene_name}: no shape.vtu in {folder} ({summary.get('error')})")
+            raise FigureError(f"{scene_name} left no shape.vtu in {folder}: {summary.get('error')} "
+                              f"(details in {folder}/log.txt)")
         panels.append(Panel(folder / "shape.vtu", title, field_of(scene), "\n".join(caption_lines(summary)),
                             end_view=True))
     quality_note = f"{quality} quality" if quality else "each scene's mesh quality"

@@ -191,10 +191,14 @@ def character_view(axis: np.ndarray | None) -> tuple[float, float]:
 
 def axial_direction(axis: np.ndarray | None, surface: Surface) -> np.ndarray:
     """Where the end view looks from: the helix axis, or for a straight strip or a barrel the
-    chord from the clamp to the tip; on the side of the default camera (no mirror images)."""
+    mid-line's chord from the clamp to the tip; on the side of the default camera (no mirror images)."""
     if axis is None:
-        order = np.argsort(surface.reference[:, 0])
-        chord = surface.points[order[-1]] - surface.points[order[0]]
+        lines = _lines_from_surface(surface)
+        if lines is not None:
+            mid = lines[["x_mid", "y_mid", "z_mid"]].to_numpy()
+        else:
+            mid = surface.points[np.argsort(surface.reference[:, 0])]
+        chord = mid[-1] - mid[0]
         axis = chord / np.linalg.norm(chord) if np.linalg.norm(chord) > 0 else np.array([1.0, 0.0, 0.0])
     return axis if float(_camera(*DEFAULT_VIEW) @ axis) >= 0 else -axis
 

@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | show.
+"""Command line: hygromorph run | material | show | sweep | table | accuracy.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure, 2 bad input (nothing launched),
 3 the solver did not converge (what it computed is in the output folder).
@@ -123,6 +123,55 @@ def cmd_material(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stopped_code(signal_name: str) -> int:
+    return 130 if signal_name == "SIGINT" else 143
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(Path(args.sweep))
+    out = Path(args.out)
+    outcome, table = run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality,
+                               overrides=args.set, render=not args.no_pictures, progress=not args.quiet)
+    print(f"sweep {sweep.name}: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
+          f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
+    if outcome.stopped_by:
+        print(f"hygromorph: sweep stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
+        return _stopped_code(outcome.stopped_by)
+    return EXIT_NOT_CONVERGED if outcome.failed else 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from .sweep import read_manifest, rebuild_table
+
+    out = Path(args.dir)
+    if read_manifest(out).get("kind") == "accuracy":
+        from .accuracy import write_accuracy
+
+        table = write_accuracy(out)
+        print(f"table: {out}/table.csv, {out}/accuracy.csv ({len(table)} rows), plot: {out}/accuracy.png")
+        return 0
+    table = rebuild_table(out)
+    print(f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
+    return 0
+
+
+def cmd_accuracy(args: argparse.Namespace) -> int:
+    from .accuracy import run_accuracy
+
+    raw = load_scene_file(Path(args.scene))
+    out = Path(args.out)
+    outcome, table = run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs, force=args.force,
+                                  progress=not args.quiet, source=Path(args.scene))
+    print(f"accuracy: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
+          f"{out}/accuracy.csv, {out}/accuracy.png")
+    if outcome.stopped_by:
+        print(f"hygromorph: stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
+        return _stopped_code(outcome.stopped_by)
+    return EXIT_NOT_CONVERGED if outcome.failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hygromorph", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -157,6 +206,38 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="print a run's summary", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("dir", help="output folder of a run")
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("sweep", help="run a parameter sweep (resumable) into a table",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_mu-350.toml")
+    p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
+    p.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
+    p.add_argument("--force", action="store_true", help="run again the points that failed (converged points never rerun)")
+    p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
+                   help="mesh quality of every point (overrides the sweep file's quality)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="override a value of the base scene for every point (repeatable)")
+    p.add_argument("--no-pictures", action="store_true", help="no shape.png per point")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("table", help="rebuild a sweep's table.csv and table.png from its point folders",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("dir", help="output folder of `hygromorph sweep` or `hygromorph accuracy`")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("accuracy", help="error and cost of a ladder of discretisations of one scene",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
+    p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
+    p.add_argument("--ladder", default="paper", help="ladder of discretisations (see hygromorph.accuracy.LADDERS)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
+    p.add_argument("--force", action="store_true", help="run again the levels that failed")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="override a scene value (not mesh.*: the ladder sets those) (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_accuracy)
     return parser
 
 

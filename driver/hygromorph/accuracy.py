@@ -1,0 +1,243 @@
+"""What accuracy costs: a ladder of discretisations of one scene, its errors and its wall times.
+
+A ladder is a list of families. A family refines one thing (elements along the length, across
+the width, through the layers) by a constant ratio from level to level at one element order, or
+is a plain list of settings (the quality presets, a graded mesh, P1 once to show its locking).
+Every level is a point of the sweep machinery (sweep.py): its own folder named by the hash of
+its resolved scene, resumable, never computed twice (levels shared by families run once).
+
+For each output f (tip displacement, curvature k1, k2, twist) and level:
+  err_finest_<f>      |f - f_finest| / scale, f_finest from the run with the most dofs at the
+                      highest order (its own error is 0 by definition)
+  err_richardson_<f>  |f - f_extrapolated| / scale, in families of at least three converged
+                      levels: from the three finest f1, f2, f3 (ratio r) the observed order
+                      p = ln(|f1 - f2| / |f2 - f3|) / ln r and f_extrapolated = f3 - (f2 - f3)/(r^p - 1)
+  order_<f>           that observed order p (the same on every row of the family)
+The scale is the size of the vector an output belongs to in the reference run: |u_tip| for
+the tip components, |(k1, k2, tau)| for the curvatures and the twist, so that an output that
+vanishes (no twist in a pure bend) is measured against the shape's overall curvature.
+err_finest and err_richardson are the largest over the outputs.
+
+Output folder: the point folders, sweep.json (kind "accuracy"), table.csv (as a sweep),
+accuracy.csv (one row per level) and accuracy.png (error against wall time, Pareto front).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from .schema import QUALITY, SceneError
+from .sweep import (Outcome, ProgressLine, build_table, plan, read_manifest, run_points, write_csv, write_manifest)
+
+OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m")
+SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"), ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m"))
+MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading", "refine")
+
+
+@dataclass(frozen=True)
+class Family:
+    """Levels of mesh settings; `refined` names the mesh keys scaled by a constant ratio (or none)."""
+
+    name: str
+    levels: tuple[dict[str, Any], ...]
+    refined: str | None = None
+
+    def ratio(self) -> float | None:
+        if not self.refined or len(self.levels) < 2:
+            return None
+        n = [level[self.refined] for level in self.levels]
+        ratios = {round(b / a, 9) for a, b in zip(n, n[1:])}
+        return ratios.pop() if len(ratios) == 1 else None
+
+
+def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0) -> dict[str, Any]:
+    return {"order": order, "elements_length": length, "elements_width": width, "elements_top": layers,
+            "elements_bottom": layers, "clamp_grading": grading, "refine": 1}
+
+
+def _preset(name: str) -> dict[str, Any]:
+    return {**QUALITY[name], "clamp_grading": 1.0}
+
+
+# The paper's strips (50 mm long, 1 or 5 mm wide, two 100 um layers): each family refines the
+# standard mesh (40 x 4 x (1 + 1), P3) in one direction. Hours on 2 cores (`make accuracy`).
+PAPER = (
+    Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
+    Family("P3-length", tuple(_mesh(3, n, 4, 1) for n in (10, 20, 40, 80)), "elements_length"),
+    Family("P3-width", tuple(_mesh(3, 40, n, 1) for n in (2, 4, 8)), "elements_width"),
+    Family("P3-thickness", tuple(_mesh(3, 40, 4, n) for n in (1, 2, 4)), "elements_top"),
+    Family("P2-length", tuple(_mesh(2, n, 4, 1) for n in (20, 40, 80)), "elements_length"),
+    Family("P3-graded", tuple(_mesh(3, 20, 4, 1, g) for g in (2.0, 4.0))),
+    Family("P1-locking", (_mesh(1, 40, 4, 1),)),
+)
+# A few seconds per level on strips up to ~25 mm long with 100 um layers (tests, smoke runs).
+COARSE = (
+    Family("P2-length", tuple(_mesh(2, n, 2, 1) for n in (4, 8, 16)), "elements_length"),
+    Family("P1-locking", (_mesh(1, 8, 2, 1),)),
+)
+LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "coarse": COARSE}
+
+
+def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...], overrides: Iterable[str] = ()):
+    """The points (checked) and the table entries {folder, values} of a ladder, in ladder order."""
+    overrides = list(overrides)
+    for item in overrides:
+        if item.strip().startswith("mesh."):
+            raise SceneError(item.partition("=")[0].strip(), "the ladder sets the mesh", "drop this --set")
+    combos, labels = [], []
+    for family in ladder:
+        for i, level in enumerate(family.levels):
+            combo = {"mesh.quality": "custom", **{f"mesh.{k}": v for k, v in level.items()}}
+            combos.append(combo)
+            labels.append({"family": family.name, "level": i})
+    points = plan(raw, combos, overrides, str(raw.get("name", "scene")))
+    entries = [{"folder": p.folder, "values": {**label, **p.values}} for p, label in zip(points, labels)]
+    return points, entries
+
+
+def _scale(row: pd.Series, output: str) -> float:
+    for group in SCALE_GROUPS:
+        if output in group:
+            return float(math.sqrt(sum(float(row[c]) ** 2 for c in group)))
+    return abs(float(row[output]))
+
+
+def richardson(values: list[float], ratio: float) -> tuple[float, float]:
+    """(observed order, extrapolated value) from three levels coarse -> fine; NaN order when undefined."""
+    f1, f2, f3 = values
+    d1, d2 = f1 - f2, f2 - f3
+    if d2 == 0.0:
+        return math.nan, f3
+    if d1 == 0.0 or d1 * d2 < 0:
+        return math.nan, math.nan
+    p = math.log(abs(d1) / abs(d2)) / math.log(ratio)
+    if p <= 0:
+        return p, math.nan
+    return p, f3 - d2 / (ratio ** p - 1.0)
+
+
+def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFrame:
+    """Errors against the finest run and by Richardson extrapolation, observed orders (see module doc)."""
+    acc = table.copy()
+    good = acc[acc["converged"].astype(bool)] if len(acc) else acc
+    for c in ("err_finest", "err_richardson"):
+        acc[c] = math.nan
+    for output in OUTPUTS:
+        for c in ("err_finest_", "err_richardson_", "order_"):
+            acc[c + output] = math.nan
+    acc["reference"] = False
+    if good.empty:
+        return acc
+    top = good[good["mesh.order"] == good["mesh.order"].max()]
+    finest = top.loc[top["dofs"].idxmax()]
+    acc.loc[acc["folder"] == finest["folder"], "reference"] = True
+    scales = {o: _scale(finest, o) or 1.0 for o in OUTPUTS}
+    converged = acc["converged"].astype(bool)
+    for output in OUTPUTS:
+        acc.loc[converged, "err_finest_" + output] = (acc.loc[converged, output] - finest[output]).abs() / scales[output]
+    for family in ladder:
+        ratio = family.ratio()
+        rows = acc[(acc["family"] == family.name) & converged].sort_values("level")
+        if ratio is None or len(rows) < 3:
+            continue
+        last3 = rows.iloc[-3:]
+        for output in OUTPUTS:
+            order, extrapolated = richardson([float(v) for v in last3[output]], ratio)
+            index = acc["family"] == family.name
+            acc.loc[index, "order_" + output] = order
+            if math.isfinite(extrapolated):
+                acc.loc[index & converged, "err_richardson_" + output] = (
+                    (acc.loc[index & converged, output] - extrapolated).abs() / scales[output])
+    acc["err_finest"] = acc[["err_finest_" + o for o in OUTPUTS]].max(axis=1, skipna=True)
+    rich = acc[["err_richardson_" + o for o in OUTPUTS]]
+    acc["err_richardson"] = rich.max(axis=1, skipna=True).where(rich.notna().any(axis=1))
+    return acc
+
+
+ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
+                    "mesh.elements_bottom", "mesh.clamp_grading", "dofs", "newton_iterations", "load_steps", "wall_s",
+                    "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson")
+
+
+def select_columns(acc: pd.DataFrame) -> pd.DataFrame:
+    per_output = [f"{prefix}{o}" for o in OUTPUTS for prefix in ("", "err_finest_", "err_richardson_", "order_")]
+    return acc[[*ACCURACY_COLUMNS, *per_output, "error", "folder"]]
+
+
+def pareto(wall: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """Indices of the runs no other run beats in both wall time and error, by increasing wall time."""
+    order = np.argsort(wall, kind="stable")
+    front, best = [], math.inf
+    for i in order:
+        if error[i] < best:
+            front.append(i)
+            best = error[i]
+    return np.array(front, dtype=int)
+
+
+def plot_accuracy(acc: pd.DataFrame, path: Path, title: str) -> None:
+    """Largest relative error against wall time, log-log, one marker per family, Pareto front."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+    data = acc[acc["converged"].astype(bool) & (acc["err_finest"] > 0)].drop_duplicates("folder")
+    markers = "osD^v<>ph*"
+    for i, (family, group) in enumerate(data.groupby("family", sort=False)):
+        ax.loglog(group["wall_s"], group["err_finest"], markers[i % len(markers)], color=f"C{i}", label=family)
+        for _, row in group.iterrows():
+            ax.annotate(f"P{int(row['mesh.order'])} {int(row['mesh.elements_length'])}x{int(row['mesh.elements_width'])}"
+                        f"x{int(row['mesh.elements_top'])}", (row["wall_s"], row["err_finest"]), fontsize=6,
+                        xytext=(3, 3), textcoords="offset points")
+    if len(data):
+        front = pareto(data["wall_s"].to_numpy(float), data["err_finest"].to_numpy(float))
+        ax.step(data["wall_s"].to_numpy()[front], data["err_finest"].to_numpy()[front], where="post", color="k",
+                lw=1, alpha=0.6, label="Pareto front")
+        ax.plot(data["wall_s"].to_numpy()[front], data["err_finest"].to_numpy()[front], "o", mfc="none", mec="k", ms=11)
+    for _, row in acc[acc["reference"].astype(bool)].iterrows():
+        ax.axvline(row["wall_s"], color="0.4", ls=":", lw=1, label=f"finest run (the reference), {int(row['dofs'])} dofs")
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("largest relative error against the finest run")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def write_accuracy(out: Path) -> pd.DataFrame:
+    """accuracy.csv, accuracy.png, table.csv from the point folders and sweep.json (kind accuracy)."""
+    manifest = read_manifest(out)
+    ladder = LADDERS[manifest["ladder"]]
+    table = build_table(out, manifest["keys"], manifest["points"])
+    write_csv(table, out / "table.csv")
+    acc = select_columns(accuracy_table(table, ladder))
+    write_csv(acc, out / "accuracy.csv")
+    plot_accuracy(acc, out / "accuracy.png", f"{manifest.get('scene', '')}: ladder '{manifest['ladder']}'")
+    return acc
+
+
+def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", overrides: Iterable[str] = (),
+                 jobs: int | None = 1, force: bool = False, progress: bool = True,
+                 source: Path | None = None) -> tuple[Outcome, pd.DataFrame]:
+    """Checks every level, runs the pending ones, writes accuracy.csv and accuracy.png."""
+    if ladder not in LADDERS:
+        raise SceneError("--ladder", f"unknown ladder {ladder!r}", "one of " + ", ".join(LADDERS))
+    points, entries = ladder_points(raw, LADDERS[ladder], overrides)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)]]
+    write_manifest(out, "accuracy", source or Path(""), keys, entries,
+                   {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})
+    line = ProgressLine(len({p.hash for p in points}), jobs or 1, enabled=progress, label="accuracy")
+    outcome = run_points(points, out, jobs, force, render=False, progress=line)
+    return outcome, write_accuracy(out)

@@ -1,0 +1,502 @@
+"""Parameter sweeps: many points of one base scene, run in parallel, resumable, into one table.
+
+A sweep file (TOML, `cases/sweeps/`):
+
+    base = "../fig5a.toml"          # scene file, relative to the sweep file
+    quality = "draft"               # optional: mesh.quality of every point
+    [vary]                          # cartesian product of these values
+    "layers.top.fiber_angle" = {start = 0.0, stop = 90.0, step = 15.0}
+    "geometry.width" = [0.001, 0.002]
+    [zip]                           # lists of equal length, varied together (one point per row)
+    "geometry.thickness_top" = [1e-4, 2e-4]
+    "geometry.thickness_bottom" = [2e-4, 1e-4]
+
+A range {start, stop, step} holds start, start + step, ... up to stop, and stop itself when it
+lands on the grid (within 1e-9 of a step). Every point's scene is resolved and checked before
+anything is launched.
+
+Output folder DIR:
+  sweep.json    the sweep: source, varied keys, one entry per point (folder, values)
+  <hash>/       one folder per point, named by scene_hash(resolved scene, hygromorph version),
+                holding a run folder (run.py) and point.json (peak memory of the FreeFEM child)
+  table.csv     one row per finished point (converged or failed), SI units in column names
+  table.png     curvature, twist and pitch against the first varied key
+
+A point whose summary.json carries its hash and says converged is never recomputed; one that
+failed with a recorded error is kept too unless `force`; one interrupted or never finished is
+run again. Points run in separate processes, one FreeFEM each; SIGINT or SIGTERM stops them
+all (their summaries say "interrupted") and the table is written for what is finished.
+"""
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import resource
+import signal
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait as wait_for
+from pathlib import Path
+from typing import Any, Iterable
+
+import pandas as pd
+
+from . import __version__
+from .scene import apply_overrides, load_scene_file, resolve, scene_hash, set_dotted
+from .schema import SceneError
+
+SWEEP_KEYS = {"base", "quality", "vary", "zip", "name", "description"}
+GRID_SLACK = 1e-9  # a range's stop is included when within this fraction of a step of the grid
+STOP_GRACE_S = 30.0  # how long stopped points get to write their summaries before being killed
+
+# Table columns of the summary's vectors, and the unit suffixes of its scalars (SI)
+VECTOR_COLUMNS = {"tip_displacement": ("tip_ux", "tip_uy", "tip_uz"), "curvature": ("curvature_k1", "curvature_k2")}
+UNIT_SUFFIX = {"m": "m", "1/m": "per_m", "J": "J", "s": "s", "Pa": "Pa"}
+NOT_OUTPUTS = {"scene", "hash", "units", "converged", "error", "warnings", "freefem_version", "hygromorph_version"}
+# Always present, in this order, after the varied keys (further outputs follow them)
+CORE_COLUMNS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
+                "width_curvature_per_m", "helix_radius_m", "helix_pitch_m", "turns", "self_overlap")
+TAIL_COLUMNS = ("dofs", "newton_iterations", "load_steps", "wall_s", "peak_rss_bytes", "converged", "error",
+                "warnings", "folder")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point: the values it sets (dotted key -> value) and its resolved scene."""
+
+    values: dict[str, Any]
+    scene: dict[str, Any]
+    hash: str
+
+    @property
+    def folder(self) -> str:
+        return self.hash
+
+
+@dataclass
+class Sweep:
+    """A parsed sweep file: the base scene (raw), its varied keys and the points' values."""
+
+    name: str
+    source: Path
+    base: Path
+    quality: str | None
+    keys: list[str]
+    combos: list[dict[str, Any]]
+
+
+# ---------------------------------------------------------------- sweep files
+
+
+def expand_range(key: str, spec: dict[str, Any]) -> list[float | int]:
+    """Values of a range {start, stop, step}: start + i step up to stop (stop included when on the grid)."""
+    unknown = set(spec) - {"start", "stop", "step"}
+    missing = {"start", "stop", "step"} - set(spec)
+    if unknown or missing:
+        raise SceneError(key, "a range is a table {start, stop, step}",
+                         f"unknown: {', '.join(sorted(unknown))}" if unknown else f"missing: {', '.join(sorted(missing))}")
+    start, stop, step = spec["start"], spec["stop"], spec["step"]
+    for name, value in (("start", start), ("stop", stop), ("step", step)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise SceneError(f"{key}.{name}", f"expected a finite number, got {value!r}")
+    if step == 0 or (stop - start) * step < 0:
+        raise SceneError(f"{key}.step", f"step {step!r} does not lead from {start!r} to {stop!r}",
+                         "use a non-zero step with the sign of stop - start")
+    count = int(math.floor((stop - start) / step + GRID_SLACK)) + 1
+    integers = all(isinstance(v, int) for v in (start, stop, step))
+    values: list[float | int] = []
+    for i in range(count):
+        value = start + i * step
+        values.append(int(value) if integers else float(f"{value:.12g}"))
+    return values
+
+
+def _values(key: str, spec: Any) -> list[Any]:
+    if isinstance(spec, dict):
+        return expand_range(key, spec)
+    if isinstance(spec, list):
+        if not spec:
+            raise SceneError(key, "an empty list of values")
+        if any(isinstance(v, (list, dict)) for v in spec):
+            raise SceneError(key, "values must be scalars (numbers, strings)")
+        return list(spec)
+    raise SceneError(key, f"expected a list of values or a range {{start, stop, step}}, got {spec!r}")
+
+
+def expand(vary: dict[str, Any], zipped: dict[str, Any] | None = None) -> tuple[list[str], list[dict[str, Any]]]:
+    """The varied keys and the points' values: the cartesian product of `vary` times the rows of `zip`."""
+    zipped = zipped or {}
+    both = sorted(set(vary) & set(zipped))
+    if both:
+        raise SceneError(both[0], "is in both [vary] and [zip]", "list each key once")
+    axes = [(key, _values(f"vary.{key}", spec)) for key, spec in vary.items()]
+    rows: list[dict[str, Any]] = [{}]
+    if zipped:
+        columns = {key: _values(f"zip.{key}", spec) for key, spec in zipped.items()}
+        lengths = {key: len(v) for key, v in columns.items()}
+        if len(set(lengths.values())) > 1:
+            raise SceneError("zip", "lists of different lengths: " + ", ".join(f"{k} has {n}" for k, n in lengths.items()),
+                             "the lists of [zip] are varied together and need the same length")
+        n = next(iter(lengths.values()))
+        rows = [{key: columns[key][i] for key in columns} for i in range(n)]
+    keys = [key for key, _ in axes] + list(zipped)
+    if not keys:
+        raise SceneError("vary", "nothing is varied", "add a [vary] or [zip] table")
+    combos = []
+    for product in itertools.product(*(values for _, values in axes)):
+        for row in rows:
+            combo = {key: value for (key, _), value in zip(axes, product)}
+            combo.update(row)
+            combos.append(combo)
+    return keys, combos
+
+
+def load_sweep(path: Path) -> Sweep:
+    """Reads and checks a sweep file (the points' scenes are checked by `plan`)."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise SceneError(str(path), "sweep file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(str(path), f"not valid TOML: {err}") from None
+    for key in data:
+        if key not in SWEEP_KEYS:
+            raise SceneError(key, "unknown key of a sweep file", "allowed: " + ", ".join(sorted(SWEEP_KEYS)))
+    if not isinstance(data.get("base"), str):
+        raise SceneError("base", "missing or not a string", 'e.g. base = "../fig5a.toml" (relative to the sweep file)')
+    quality = data.get("quality")
+    if quality is not None and not isinstance(quality, str):
+        raise SceneError("quality", f"expected a string, got {quality!r}")
+    for table in ("vary", "zip"):
+        if not isinstance(data.get(table, {}), dict):
+            raise SceneError(table, "expected a table of dotted scene keys")
+    keys, combos = expand(data.get("vary", {}), data.get("zip", {}))
+    return Sweep(str(data.get("name", path.stem)), path, (path.parent / data["base"]).resolve(), quality, keys, combos)
+
+
+def plan(base: dict[str, Any], combos: list[dict[str, Any]], overrides: Iterable[str] = (),
+         name: str = "point") -> list[Point]:
+    """Resolves and checks every point's scene (SceneError names the key and the point)."""
+    raw_base = apply_overrides(base, list(overrides))
+    points = []
+    for combo in combos:
+        raw = copy.deepcopy(raw_base)
+        label = ", ".join(f"{k}={v}" for k, v in combo.items())
+        raw["name"] = f"{name} {label}"
+        for key, value in combo.items():
+            set_dotted(raw, key, value)
+        try:
+            scene = resolve(raw)
+        except SceneError as err:
+            raise SceneError(err.key, f"{err.message} (at the point {label})", err.hint) from None
+        points.append(Point(dict(combo), scene, scene_hash(scene, __version__)))
+    return points
+
+
+def plan_sweep(sweep: Sweep, overrides: Iterable[str] = (), quality: str | None = None) -> list[Point]:
+    assignments = []
+    if quality or sweep.quality:
+        assignments.append(f'mesh.quality="{quality or sweep.quality}"')
+    return plan(load_scene_file(sweep.base), sweep.combos, [*assignments, *overrides], sweep.name)
+
+
+# ---------------------------------------------------------------- running points
+
+
+def point_state(folder: Path, expected_hash: str) -> str:
+    """'converged', 'failed' (an error recorded by a finished run), or 'pending' (to be run)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return "pending"
+    if summary.get("hash") != expected_hash:
+        return "pending"
+    if summary.get("converged"):
+        return "converged"
+    error = summary.get("error") or ""
+    if not error or error == "running" or error.startswith("interrupted"):
+        return "pending"
+    return "failed"
+
+
+def _failed_summary(point: Point, error: str) -> dict[str, Any]:
+    return {"scene": point.scene["name"], "hash": point.hash, "converged": False, "error": error,
+            "hygromorph_version": __version__}
+
+
+def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: bool) -> None:
+    """Body of a point's process: one run, then point.json with the FreeFEM child's peak memory."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    from .run import run_scene, write_atomic
+
+    out = Path(folder)
+    try:
+        run_scene(scene, out, render=render)
+    except Exception as err:  # recorded as the point's failure; the other points go on
+        out.mkdir(parents=True, exist_ok=True)
+        point = Point({}, scene, point_hash)
+        write_atomic(out / "summary.json", json.dumps(_failed_summary(point, f"{type(err).__name__}: {err}"), indent=2) + "\n")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
+    write_atomic(out / "point.json", json.dumps({"hash": point_hash, "peak_rss_bytes": peak}, indent=2) + "\n")
+
+
+@dataclass
+class Outcome:
+    """What `run_points` did: counts of points by state, and the signal that stopped it, if any."""
+
+    converged: int = 0
+    failed: int = 0
+    pending: int = 0
+    ran: int = 0
+    stopped_by: str = ""
+    states: dict[str, str] = field(default_factory=dict)
+
+
+class ProgressLine:
+    """done / failed / remaining and the estimated time left, on stderr."""
+
+    def __init__(self, total: int, jobs: int, enabled: bool = True, label: str = "sweep") -> None:
+        self.total, self.jobs, self.enabled, self.label = total, jobs, enabled, label
+        self.start = time.monotonic()
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, done: int, failed: int, running: int, finished_here: int) -> None:
+        if not self.enabled:
+            return
+        remaining = self.total - done - failed
+        elapsed = time.monotonic() - self.start
+        text = f"{self.label}: {done} done, {failed} failed, {remaining} remaining ({running} running) [{elapsed:.0f} s]"
+        if finished_here and remaining:
+            text += f" ~{elapsed / finished_here * remaining:.0f} s left"
+        if self.tty:
+            sys.stderr.write("\r\033[K" + text)
+            sys.stderr.flush()
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
+
+
+def run_points(points: list[Point], out: Path, jobs: int | None = None, force: bool = False, render: bool = True,
+               progress: ProgressLine | None = None) -> Outcome:
+    """Runs the pending points of `points` in folders out/<hash>, `jobs` processes at once.
+
+    Points with the same hash run once. SIGINT or SIGTERM stop the running points (each one's
+    FreeFEM is killed and its summary says "interrupted") and launch no more.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    unique: dict[str, Point] = {}
+    for point in points:
+        unique.setdefault(point.hash, point)
+    outcome = Outcome()
+    todo: list[Point] = []
+    for h, point in unique.items():
+        state = point_state(out / point.folder, h)
+        if state == "failed" and force:
+            state = "pending"
+        outcome.states[h] = state
+        if state == "pending":
+            todo.append(point)
+    jobs = max(1, jobs or os.cpu_count() or 1)
+    progress = progress or ProgressLine(len(unique), jobs, enabled=False)
+    context = multiprocessing.get_context("fork")
+    running: dict[Any, tuple[Point, Any]] = {}
+    owner = os.getpid()
+    stop = {"name": ""}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if os.getpid() != owner:
+            return
+        stop["name"] = signal.Signals(signum).name
+        for _, process in running.values():
+            if process.exitcode is None:
+                process.terminate()
+
+    def count(state: str) -> int:
+        return sum(1 for s in outcome.states.values() if s == state)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        queue = list(todo)
+        progress(count("converged"), count("failed"), 0, 0)
+        while (queue and not stop["name"]) or running:
+            while queue and len(running) < jobs and not stop["name"]:
+                point = queue.pop(0)
+                process = context.Process(target=_point_process, name=f"hygromorph-point-{point.hash}",
+                                          args=(point.scene, str(out / point.folder), point.hash, render))
+                process.start()
+                running[process.sentinel] = (point, process)
+            ready = wait_for(list(running), timeout=1.0 if not stop["name"] else STOP_GRACE_S)
+            if stop["name"] and not ready:  # stopped points that do not exit in time
+                for _, process in running.values():
+                    process.kill()
+                ready = list(running)
+            for sentinel in ready:
+                point, process = running.pop(sentinel)
+                process.join()
+                state = point_state(out / point.folder, point.hash)
+                if state == "pending" and not stop["name"]:  # the process died without a summary
+                    from .run import write_atomic
+                    write_atomic(out / point.folder / "summary.json", json.dumps(_failed_summary(
+                        point, f"the point's process died (exit code {process.exitcode}); see log.txt"), indent=2) + "\n")
+                    state = "failed"
+                outcome.states[point.hash] = state
+                outcome.ran += state != "pending"
+                progress(count("converged"), count("failed"), len(running), outcome.ran)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for _, process in running.values():  # only after an unexpected error in this loop
+            process.kill()
+            process.join()
+        progress.close()
+    outcome.converged, outcome.failed, outcome.pending = count("converged"), count("failed"), count("pending")
+    outcome.stopped_by = stop["name"]
+    return outcome
+
+
+# ---------------------------------------------------------------- tables
+
+
+def column_name(key: str, unit: str) -> str:
+    suffix = UNIT_SUFFIX.get(unit, "")
+    return key if not suffix or key.endswith("_" + suffix) else f"{key}_{suffix}"
+
+
+def summary_columns(summary: dict[str, Any]) -> dict[str, Any]:
+    """Every scalar output of a summary, vectors split into components, SI units in the names."""
+    units = summary.get("units", {})
+    row: dict[str, Any] = {}
+    for key, value in summary.items():
+        if key in NOT_OUTPUTS or isinstance(value, dict):
+            continue
+        unit = units.get(key, "")
+        if isinstance(value, list):
+            names = VECTOR_COLUMNS.get(key, tuple(f"{key}_{i}" for i in range(len(value))))
+            for name, component in zip(names, value):
+                row[column_name(name, unit)] = component
+        else:
+            row[column_name(key, unit)] = value
+    return row
+
+
+def point_row(values: dict[str, Any], out: Path, point_hash: str) -> dict[str, Any] | None:
+    """The table row of a finished point (None while it is pending)."""
+    folder = out / point_hash
+    if point_state(folder, point_hash) == "pending":
+        return None
+    summary = json.loads((folder / "summary.json").read_text())
+    row: dict[str, Any] = dict(values)
+    row.update(summary_columns(summary))
+    try:
+        row["peak_rss_bytes"] = json.loads((folder / "point.json").read_text()).get("peak_rss_bytes")
+    except (OSError, ValueError):
+        row["peak_rss_bytes"] = None
+    row["converged"] = bool(summary.get("converged"))
+    row["error"] = summary.get("error") or ""
+    row["warnings"] = "; ".join(summary.get("warnings", []))
+    row["folder"] = point_hash
+    return row
+
+
+def build_table(out: Path, keys: list[str], entries: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per finished entry ({folder, values}) in the given order; columns in a fixed order."""
+    rows = [row for e in entries if (row := point_row(e["values"], out, e["folder"])) is not None]
+    extra: list[str] = []
+    for row in rows:
+        extra.extend(c for c in row if c not in keys and c not in CORE_COLUMNS and c not in TAIL_COLUMNS
+                     and c not in extra)
+    columns = [*keys, *CORE_COLUMNS, *extra, *TAIL_COLUMNS]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def write_csv(table: pd.DataFrame, path: Path) -> None:
+    from .run import write_atomic
+
+    write_atomic(path, table.to_csv(index=False))
+
+
+def write_manifest(out: Path, kind: str, source: Path, keys: list[str], entries: list[dict[str, Any]],
+                   extra: dict[str, Any] | None = None) -> None:
+    from .run import write_atomic
+
+    manifest = {"kind": kind, "source": str(source), "keys": keys, "hygromorph_version": __version__,
+                "points": entries, **(extra or {})}
+    write_atomic(out / "sweep.json", json.dumps(manifest, indent=2) + "\n")
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    path = out / "sweep.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SceneError(str(path), "not found", "give a folder written by `hygromorph sweep`") from None
+    except ValueError as err:
+        raise SceneError(str(path), f"not valid JSON: {err}") from None
+
+
+def rebuild_table(out: Path) -> pd.DataFrame:
+    """table.csv and table.png from the point folders and sweep.json (`hygromorph table DIR`)."""
+    manifest = read_manifest(out)
+    table = build_table(out, manifest["keys"], manifest["points"])
+    write_csv(table, out / "table.csv")
+    plot_table(table, manifest["keys"], out / "table.png")
+    return table
+
+
+def plot_table(table: pd.DataFrame, keys: list[str], path: Path) -> None:
+    """Curvature, twist and pitch against keys[0]; one line per value of the other keys."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = table[table["converged"]] if len(table) else table
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
+    x_key, group_keys = keys[0], keys[1:]
+    groups = data.groupby(group_keys, sort=True) if group_keys and len(data) else [((), data)]
+    panels = ((("curvature_k1_per_m", "k1"), ("curvature_k2_per_m", "k2")), (("twist_per_m", "tau"),),
+              (("helix_pitch_m", "pitch"),))
+    titles = ("curvature (1/m)", "twist tau (1/m)", "helix pitch (mm)")
+    for ax, columns, title in zip(axes, panels, titles):
+        for i, (label, group) in enumerate(groups):
+            group = group.sort_values(x_key)
+            colour = f"C{i % 10}"
+            label_text = ", ".join(f"{k}={v}" for k, v in zip(group_keys, label if isinstance(label, tuple) else (label,)))
+            for j, (column, short) in enumerate(columns):
+                scale = 1e3 if column.endswith("_m") and not column.endswith("per_m") else 1.0
+                ax.plot(group[x_key], scale * group[column], marker="o", ms=3, color=colour,
+                        linestyle="-" if j == 0 else "--",
+                        label=(f"{short} {label_text}".strip() if len(columns) > 1 or label_text else None))
+        ax.set_xlabel(x_key)
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = False, quality: str | None = None,
+              overrides: Iterable[str] = (), render: bool = True, progress: bool = True) -> tuple[Outcome, pd.DataFrame]:
+    """Plans (and checks) every point, runs the pending ones, writes sweep.json, table.csv, table.png."""
+    points = plan_sweep(sweep, overrides, quality)
+    out.mkdir(parents=True, exist_ok=True)
+    entries = [{"folder": p.folder, "values": p.values} for p in points]
+    write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
+                   {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
+    line = ProgressLine(len({p.hash for p in points}), jobs or os.cpu_count() or 1, enabled=progress)
+    outcome = run_points(points, out, jobs, force, render, line)
+    return outcome, rebuild_table(out)
+

@@ -1,0 +1,105 @@
+"""Accuracy ladder: errors shrink with refinement at the order of the elements, and cost is measured.
+
+Scene: a 20 mm x 1 mm small-mismatch bend (target lambda_par = 1.001 along x, two 100 um layers),
+ladder `coarse`: P2 with 4, 8, 16 elements along the strip (2 across, 1 per layer) and P1 once.
+Expected: quadratic elements converge at order >= 2 (the energy-norm rate of P2; the mean
+curvature of the bend, an average over the middle of the strip, converges faster: ~3-4, README
+"Elements"); the test asserts an observed order between 2 and 5 for the curvature, at least
+1.5 for every tip component, and the finest level within 0.5 % of the extrapolated curvature.
+P1 locks: its curvature is more than 90 % off.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import REPO
+from hygromorph.accuracy import pareto, richardson
+
+BEND = """
+name = "bend"
+[geometry]
+length = 0.02
+width = 0.001
+[layers.top]
+fiber_angle = 0.0
+[load]
+kind = "target"
+lambda_par = 1.001
+lambda_perp = 1.0
+"""
+
+
+def hygromorph(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hygromorph", *args], capture_output=True, text=True, cwd=REPO)
+
+
+@pytest.fixture(scope="module")
+def ladder(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("accuracy")
+    (tmp / "bend.toml").write_text(BEND)
+    proc = hygromorph("accuracy", str(tmp / "bend.toml"), "--out", str(tmp / "out"), "--ladder", "coarse", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    return tmp, pd.read_csv(tmp / "out" / "accuracy.csv")
+
+
+def test_richardson_recovers_order_and_limit_of_a_known_sequence():
+    h = np.array([0.4, 0.2, 0.1])
+    order, limit = richardson(list(1.5 + 0.7 * h ** 3), 2.0)
+    assert order == pytest.approx(3.0, abs=1e-9) and limit == pytest.approx(1.5, abs=1e-12)
+    assert math.isnan(richardson([1.0, 2.0, 1.5], 2.0)[0])  # oscillating: no order
+
+
+def test_pareto_front_keeps_runs_no_other_beats_in_time_and_error():
+    wall = np.array([1.0, 2.0, 3.0, 4.0, 0.5])
+    error = np.array([0.5, 0.6, 0.1, 0.2, 0.9])
+    assert list(pareto(wall, error)) == [4, 0, 2]
+
+
+def test_p2_errors_decrease_with_refinement_at_a_plausible_order(ladder):
+    _, acc = ladder
+    p2 = acc[acc["family"] == "P2-length"].sort_values("level")
+    assert list(p2["mesh.elements_length"]) == [4, 8, 16] and p2["converged"].all()
+    order_k1 = p2["order_curvature_k1_per_m"].iloc[0]
+    assert 2.0 <= order_k1 <= 5.0, f"observed order {order_k1:.2f} of the curvature"
+    for component in ("tip_ux_m", "tip_uz_m"):
+        assert p2[f"order_{component}"].iloc[0] >= 1.5, component
+    errors = p2["err_richardson"].to_numpy()
+    assert np.all(errors[1:] < errors[:-1] / 3.0), errors  # each halving: at least 3 times smaller
+    assert p2["err_richardson_curvature_k1_per_m"].iloc[-1] < 5e-3
+    # against the finest run (the last P2 level, the reference): decreasing, zero on itself
+    finest = p2["err_finest"].to_numpy()
+    assert finest[0] > finest[1] > finest[2] == 0.0
+    assert p2["reference"].tolist() == [False, False, True]
+
+
+def test_p1_is_shown_to_lock(ladder):
+    _, acc = ladder
+    p1 = acc[acc["family"] == "P1-locking"].iloc[0]
+    assert p1["converged"] and p1["err_finest_curvature_k1_per_m"] > 0.9
+
+
+def test_cost_is_recorded_for_every_level(ladder):
+    tmp, acc = ladder
+    assert (acc["wall_s"] > 0).all() and (acc["newton_iterations"] > 0).all()
+    p2 = acc[acc["family"] == "P2-length"].sort_values("level")
+    assert p2["dofs"].is_monotonic_increasing
+    # peak resident memory of the FreeFEM process: more than its bare start (> 10 MB), not absurd
+    assert ((acc["peak_rss_bytes"] > 10e6) & (acc["peak_rss_bytes"] < 4e9)).all()
+    assert (tmp / "out" / "accuracy.png").stat().st_size > 0
+
+
+def test_rerunning_the_ladder_recomputes_nothing(ladder):
+    tmp, acc = ladder
+    out = tmp / "out"
+    before = {p: p.stat().st_mtime_ns for p in out.glob("*/summary.json")}
+    proc = hygromorph("accuracy", str(tmp / "bend.toml"), "--out", str(out), "--ladder", "coarse", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*/summary.json")} == before
+    again = pd.read_csv(out / "accuracy.csv")
+    pd.testing.assert_frame_equal(again, acc)

@@ -44,5 +44,13 @@ check: setup
 references: setup
 	$(VENV)/bin/python -m hygromorph.references --out tests/references
 
+# Accuracy versus wall time: the `paper` ladder of discretisations (presets, refinements along the
+# length, width and thickness, P2, graded, P1) on Figs. 3(b) and 5(a). A benchmark, not a test:
+# hours on 2 cores, one run at a time so that wall times are not disturbed; resumable (rerun it).
+.PHONY: accuracy
+accuracy: setup
+	$(HYGROMORPH) accuracy cases/fig3b.toml --out results/accuracy/fig3b --ladder paper
+	$(HYGROMORPH) accuracy cases/fig5a.toml --out results/accuracy/fig5a --ladder paper
+
 clean:
 	rm -rf results .pytest_cache

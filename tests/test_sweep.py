@@ -18,7 +18,7 @@ import pytest
 
 from conftest import REPO
 from hygromorph.schema import SceneError
-from hygromorph.sweep import expand, expand_range
+from hygromorph.sweep import FolderLock, expand, expand_range
 
 BASE = """
 name = "bend"
@@ -127,6 +127,16 @@ def test_bad_key_or_value_at_any_point_exits_2_and_launches_nothing(tmp_path):
         assert not out.exists() or not any(p.is_dir() for p in out.iterdir())
 
 
+def test_a_folder_in_use_by_another_sweep_is_refused(tmp_path):
+    sweep = write_sweep(tmp_path, 'base = "bend.toml"\n[vary]\n"layers.top.fiber_angle" = [0.0]\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    with FolderLock(out):
+        proc = hygromorph("sweep", str(sweep), "--out", str(out))
+    assert proc.returncode == 1 and "another sweep is running" in proc.stderr
+    assert not (out / "sweep.json").exists()
+
+
 # ---------------------------------------------------------------- running, resuming, tables
 
 
@@ -197,29 +207,32 @@ def _our_freefem_processes(marker: str) -> list[int]:
 
 
 def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
-    sweep = write_sweep(tmp_path, 'base = "bend.toml"\n[vary]\n"layers.top.fiber_angle" = [0.0, 30.0, 60.0, 90.0]\n')
+    """SIGTERM while the second point's FreeFEM runs: it is killed, the first point is kept, the rerun completes."""
+    sweep = write_sweep(tmp_path, 'base = "bend.toml"\n[vary]\n"layers.top.fiber_angle" = [0.0, 45.0, 90.0]\n')
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "hygromorph", "sweep", str(sweep), "--out", str(out), "--jobs", "1", "--no-pictures"]
+    cmd = [sys.executable, "-m", "hygromorph", "sweep", str(sweep), "--out", str(out), "--jobs", "1", "--no-pictures",
+           "--set", "geometry.length=0.02", "--set", "mesh.elements_length=12"]  # a few seconds per point
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 90
+    finished: dict[str, int] = {}
     while time.monotonic() < deadline and proc.poll() is None:
-        states = [json.loads(p.read_text()).get("converged") for p in out.glob("*/summary.json")]
-        if any(states):
+        finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/summary.json")
+                    if json.loads(p.read_text()).get("converged")}
+        if finished and _our_freefem_processes(str(out)):
             break
-        time.sleep(0.1)
-    assert proc.poll() is None, "the sweep ended before it could be stopped"
+        time.sleep(0.05)
+    assert proc.poll() is None and len(finished) == 1, "the sweep was not caught running its second point"
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, stderr
     assert "rerun the same command to resume" in stderr
-    assert _our_freefem_processes(str(tmp_path)) == []  # the running point's FreeFEM was killed with it
-    finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/summary.json")
-                if json.loads(p.read_text())["converged"]}
-    assert 1 <= len(finished) < 4
-    assert len(pd.read_csv(out / "table.csv")) >= len(finished)  # the table of what is done
+    assert _our_freefem_processes(str(out)) == []  # the running point's FreeFEM was killed with it
+    summaries = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/summary.json")}
+    assert sorted(s["error"] or "" for s in summaries.values()) == ["", "interrupted by SIGTERM"]
+    assert len(pd.read_csv(out / "table.csv")) == 1  # the table of what is done
 
     resumed = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     table = pd.read_csv(out / "table.csv")
-    assert len(table) == 4 and table["converged"].all()
+    assert len(table) == 3 and table["converged"].all()
     assert {f: (out / f / "summary.json").stat().st_mtime_ns for f in finished} == finished

@@ -33,7 +33,8 @@ import numpy as np
 import pandas as pd
 
 from .schema import QUALITY, SceneError
-from .sweep import (Outcome, ProgressLine, build_table, plan, read_manifest, run_points, write_csv, write_manifest)
+from .sweep import (FolderLock, Outcome, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
+                    write_manifest)
 
 OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m")
 SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"), ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m"))
@@ -81,7 +82,11 @@ COARSE = (
     Family("P2-length", tuple(_mesh(2, n, 2, 1) for n in (4, 8, 16)), "elements_length"),
     Family("P1-locking", (_mesh(1, 8, 2, 1),)),
 )
-LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "coarse": COARSE}
+# Minutes on the paper's strips: P3 along the length on the draft cross-section (a quick look).
+SMOKE = (
+    Family("P3-length", tuple(_mesh(3, n, 2, 1) for n in (10, 20, 40)), "elements_length"),
+)
+LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "smoke": SMOKE, "coarse": COARSE}
 
 
 def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...], overrides: Iterable[str] = ()):
@@ -236,8 +241,9 @@ def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", override
     points, entries = ladder_points(raw, LADDERS[ladder], overrides)
     out.mkdir(parents=True, exist_ok=True)
     keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)]]
-    write_manifest(out, "accuracy", source or Path(""), keys, entries,
-                   {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})
-    line = ProgressLine(len({p.hash for p in points}), jobs or 1, enabled=progress, label="accuracy")
-    outcome = run_points(points, out, jobs, force, render=False, progress=line)
-    return outcome, write_accuracy(out)
+    with FolderLock(out):
+        write_manifest(out, "accuracy", source or Path(""), keys, entries,
+                       {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})
+        line = ProgressLine(len({p.hash for p in points}), jobs or 1, enabled=progress, label="accuracy")
+        outcome = run_points(points, out, jobs, force, render=False, progress=line)
+        return outcome, write_accuracy(out)

@@ -128,12 +128,16 @@ def _stopped_code(signal_name: str) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import load_sweep, run_sweep
+    from .sweep import SweepError, load_sweep, run_sweep
 
     sweep = load_sweep(Path(args.sweep))
     out = Path(args.out)
-    outcome, table = run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality,
-                               overrides=args.set, render=not args.no_pictures, progress=not args.quiet)
+    try:
+        outcome, table = run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality,
+                                   overrides=args.set, render=not args.no_pictures, progress=not args.quiet)
+    except SweepError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
     print(f"sweep {sweep.name}: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
           f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
     if outcome.stopped_by:
@@ -159,11 +163,16 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 def cmd_accuracy(args: argparse.Namespace) -> int:
     from .accuracy import run_accuracy
+    from .sweep import SweepError
 
     raw = load_scene_file(Path(args.scene))
     out = Path(args.out)
-    outcome, table = run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs, force=args.force,
-                                  progress=not args.quiet, source=Path(args.scene))
+    try:
+        outcome, table = run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs,
+                                      force=args.force, progress=not args.quiet, source=Path(args.scene))
+    except SweepError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
     print(f"accuracy: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
           f"{out}/accuracy.csv, {out}/accuracy.png")
     if outcome.stopped_by:
@@ -230,7 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
     p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
-    p.add_argument("--ladder", default="paper", help="ladder of discretisations (see hygromorph.accuracy.LADDERS)")
+    p.add_argument("--ladder", default="paper",
+                   help="ladder of discretisations: paper (hours), smoke (minutes), coarse (short test strips)")
     p.add_argument("--jobs", type=int, default=1,
                    help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
     p.add_argument("--force", action="store_true", help="run again the levels that failed")

@@ -30,6 +30,7 @@ all (their summaries say "interrupted") and the table is written for what is fin
 from __future__ import annotations
 
 import copy
+import fcntl
 import itertools
 import json
 import math
@@ -218,12 +219,10 @@ def point_state(folder: Path, expected_hash: str) -> str:
         return "pending"
     if summary.get("hash") != expected_hash:
         return "pending"
-    if summary.get("converged"):
-        return "converged"
     error = summary.get("error") or ""
-    if not error or error == "running" or error.startswith("interrupted"):
+    if error == "running" or error.startswith("interrupted"):  # run_scene's placeholder, or a stopped run
         return "pending"
-    return "failed"
+    return "converged" if summary.get("converged") else "failed"
 
 
 def _failed_summary(point: Point, error: str) -> dict[str, Any]:
@@ -260,6 +259,34 @@ class Outcome:
     states: dict[str, str] = field(default_factory=dict)
 
 
+class SweepError(RuntimeError):
+    """The sweep cannot run (its folder is busy); the message says what to do."""
+
+
+class FolderLock:
+    """An exclusive lock on an output folder: two sweeps never run the same points at once."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / ".lock"
+        self.fd: int | None = None
+
+    def __enter__(self) -> "FolderLock":
+        self.fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self.fd)
+            self.fd = None
+            raise SweepError(f"another sweep is running in {self.path.parent}; wait for it or choose another --out") from None
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        if self.fd is not None:
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+
 class ProgressLine:
     """done / failed / remaining and the estimated time left, on stderr."""
 
@@ -292,7 +319,8 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
     """Runs the pending points of `points` in folders out/<hash>, `jobs` processes at once.
 
     Points with the same hash run once. SIGINT or SIGTERM stop the running points (each one's
-    FreeFEM is killed and its summary says "interrupted") and launch no more.
+    FreeFEM is killed and its summary says "interrupted") and launch no more. The caller holds
+    the folder's lock (FolderLock).
     """
     out.mkdir(parents=True, exist_ok=True)
     unique: dict[str, Point] = {}
@@ -312,11 +340,13 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
     context = multiprocessing.get_context("fork")
     running: dict[Any, tuple[Point, Any]] = {}
     owner = os.getpid()
-    stop = {"name": ""}
+    stop: dict[str, Any] = {"name": "", "at": 0.0}
 
     def on_signal(signum: int, _frame: Any) -> None:
         if os.getpid() != owner:
             return
+        if not stop["name"]:
+            stop["at"] = time.monotonic()
         stop["name"] = signal.Signals(signum).name
         for _, process in running.values():
             if process.exitcode is None:
@@ -336,9 +366,11 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
                                           args=(point.scene, str(out / point.folder), point.hash, render))
                 process.start()
                 running[process.sentinel] = (point, process)
-            ready = wait_for(list(running), timeout=1.0 if not stop["name"] else STOP_GRACE_S)
-            if stop["name"] and not ready:  # stopped points that do not exit in time
-                for _, process in running.values():
+                if stop["name"]:  # a signal arrived while it started
+                    process.terminate()
+            ready = wait_for(list(running), timeout=1.0)
+            if stop["name"] and not ready and time.monotonic() - stop["at"] > STOP_GRACE_S:
+                for _, process in running.values():  # stopped points that do not exit in time
                     process.kill()
                 ready = list(running)
             for sentinel in ready:
@@ -403,7 +435,7 @@ def point_row(values: dict[str, Any], out: Path, point_hash: str) -> dict[str, A
     except (OSError, ValueError):
         row["peak_rss_bytes"] = None
     row["converged"] = bool(summary.get("converged"))
-    row["error"] = summary.get("error") or ""
+    row["error"] = summary.get("error") or ("" if summary.get("converged") else "not converged")
     row["warnings"] = "; ".join(summary.get("warnings", []))
     row["folder"] = point_hash
     return row
@@ -494,9 +526,10 @@ def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = Fa
     points = plan_sweep(sweep, overrides, quality)
     out.mkdir(parents=True, exist_ok=True)
     entries = [{"folder": p.folder, "values": p.values} for p in points]
-    write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
-                   {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
-    line = ProgressLine(len({p.hash for p in points}), jobs or os.cpu_count() or 1, enabled=progress)
-    outcome = run_points(points, out, jobs, force, render, line)
-    return outcome, rebuild_table(out)
+    with FolderLock(out):
+        write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
+                       {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
+        line = ProgressLine(len({p.hash for p in points}), jobs or os.cpu_count() or 1, enabled=progress)
+        outcome = run_points(points, out, jobs, force, render, line)
+        return outcome, rebuild_table(out)
 

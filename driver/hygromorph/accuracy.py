@@ -33,11 +33,14 @@ import numpy as np
 import pandas as pd
 
 from .schema import QUALITY, SceneError
-from .sweep import (FolderLock, Outcome, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
+from .sweep import (FolderLock, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
                     write_manifest)
 
 OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m")
 SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"), ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m"))
+# Differences between levels below this fraction of an output's scale are solver noise (the
+# Newton tolerances are ~1e-6 relative): no order is fitted to them.
+NOISE = 1e-7
 MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading", "refine")
 
 
@@ -89,7 +92,8 @@ SMOKE = (
 LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "smoke": SMOKE, "coarse": COARSE}
 
 
-def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...], overrides: Iterable[str] = ()):
+def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...],
+                  overrides: Iterable[str] = ()) -> tuple[list[Point], list[dict[str, Any]]]:
     """The points (checked) and the table entries {folder, values} of a ladder, in ladder order."""
     overrides = list(overrides)
     for item in overrides:
@@ -113,11 +117,15 @@ def _scale(row: pd.Series, output: str) -> float:
     return abs(float(row[output]))
 
 
-def richardson(values: list[float], ratio: float) -> tuple[float, float]:
-    """(observed order, extrapolated value) from three levels coarse -> fine; NaN order when undefined."""
+def richardson(values: list[float], ratio: float, floor: float = 0.0) -> tuple[float, float]:
+    """(observed order, extrapolated value) from three levels coarse -> fine; NaN order when undefined.
+
+    Differences at or below `floor` are noise (solver tolerance): the output has converged, its
+    order is undefined and the finest value stands.
+    """
     f1, f2, f3 = values
     d1, d2 = f1 - f2, f2 - f3
-    if d2 == 0.0:
+    if max(abs(d1), abs(d2)) <= floor or d2 == 0.0:
         return math.nan, f3
     if d1 == 0.0 or d1 * d2 < 0:
         return math.nan, math.nan
@@ -153,7 +161,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
             continue
         last3 = rows.iloc[-3:]
         for output in OUTPUTS:
-            order, extrapolated = richardson([float(v) for v in last3[output]], ratio)
+            order, extrapolated = richardson([float(v) for v in last3[output]], ratio, NOISE * scales[output])
             index = acc["family"] == family.name
             acc.loc[index, "order_" + output] = order
             if math.isfinite(extrapolated):
@@ -244,6 +252,6 @@ def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", override
     with FolderLock(out):
         write_manifest(out, "accuracy", source or Path(""), keys, entries,
                        {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})
-        line = ProgressLine(len({p.hash for p in points}), jobs or 1, enabled=progress, label="accuracy")
+        line = ProgressLine(len({p.hash for p in points}), enabled=progress, label="accuracy")
         outcome = run_points(points, out, jobs, force, render=False, progress=line)
         return outcome, write_accuracy(out)

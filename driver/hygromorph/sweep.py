@@ -290,8 +290,8 @@ class FolderLock:
 class ProgressLine:
     """done / failed / remaining and the estimated time left, on stderr."""
 
-    def __init__(self, total: int, jobs: int, enabled: bool = True, label: str = "sweep") -> None:
-        self.total, self.jobs, self.enabled, self.label = total, jobs, enabled, label
+    def __init__(self, total: int, enabled: bool = True, label: str = "sweep") -> None:
+        self.total, self.enabled, self.label = total, enabled, label
         self.start = time.monotonic()
         self.tty = sys.stderr.isatty()
 
@@ -336,7 +336,7 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
         if state == "pending":
             todo.append(point)
     jobs = max(1, jobs or os.cpu_count() or 1)
-    progress = progress or ProgressLine(len(unique), jobs, enabled=False)
+    progress = progress or ProgressLine(len(unique), enabled=False)
     context = multiprocessing.get_context("fork")
     running: dict[Any, tuple[Point, Any]] = {}
     owner = os.getpid()
@@ -529,7 +529,7 @@ def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = Fa
     with FolderLock(out):
         write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
                        {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
-        line = ProgressLine(len({p.hash for p in points}), jobs or os.cpu_count() or 1, enabled=progress)
+        line = ProgressLine(len({p.hash for p in points}), enabled=progress)
         outcome = run_points(points, out, jobs, force, render, line)
         return outcome, rebuild_table(out)
 

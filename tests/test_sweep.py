@@ -102,6 +102,11 @@ def test_vary_is_a_cartesian_product_and_zip_rows_go_together():
     assert {(c["a.x"], c["a.y"]) for c in combos} == {(x, y) for x in (1, 2) for y in (0.0, 0.5, 1.0)}
 
 
+def test_unquoted_dotted_keys_read_as_nested_tables_mean_the_same():
+    assert expand({"layers": {"top": {"fiber_angle": {"start": 0.0, "stop": 10.0, "step": 5.0}}}}) == (
+        ["layers.top.fiber_angle"], [{"layers.top.fiber_angle": v} for v in (0.0, 5.0, 10.0)])
+
+
 def test_zip_lists_of_different_lengths_are_an_error_naming_the_keys():
     with pytest.raises(SceneError) as err:
         expand({}, {"geometry.width": [0.001, 0.002], "layers.top.fiber_angle": [0.0, 45.0, 90.0]})

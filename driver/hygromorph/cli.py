@@ -127,9 +127,15 @@ def _stopped_code(signal_name: str) -> int:
     return 130 if signal_name == "SIGINT" else 143
 
 
+def _check_jobs(jobs: int | None) -> None:
+    if jobs is not None and jobs < 1:
+        raise SceneError("--jobs", f"{jobs} is not a number of processes", "give 1 or more")
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import SweepError, load_sweep, run_sweep
 
+    _check_jobs(args.jobs)
     sweep = load_sweep(Path(args.sweep))
     out = Path(args.out)
     try:
@@ -165,6 +171,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     from .accuracy import run_accuracy
     from .sweep import SweepError
 
+    _check_jobs(args.jobs)
     raw = load_scene_file(Path(args.scene))
     out = Path(args.out)
     try:
@@ -218,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run a parameter sweep (resumable) into a table",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_mu-350.toml")
+    p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
     p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
     p.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
     p.add_argument("--force", action="store_true", help="run again the points that failed (converged points never rerun)")

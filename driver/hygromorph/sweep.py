@@ -130,9 +130,21 @@ def _values(key: str, spec: Any) -> list[Any]:
     raise SceneError(key, f"expected a list of values or a range {{start, stop, step}}, got {spec!r}")
 
 
+def flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted keys of a [vary] or [zip] table: `layers.top.fiber_angle = [...]` without quotes is a
+    nested table in TOML; a table with a `start` is a range, not a level of keys."""
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, dict) and "start" not in value:
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def expand(vary: dict[str, Any], zipped: dict[str, Any] | None = None) -> tuple[list[str], list[dict[str, Any]]]:
     """The varied keys and the points' values: the cartesian product of `vary` times the rows of `zip`."""
-    zipped = zipped or {}
+    vary, zipped = flatten(vary), flatten(zipped or {})
     both = sorted(set(vary) & set(zipped))
     if both:
         raise SceneError(both[0], "is in both [vary] and [zip]", "list each key once")

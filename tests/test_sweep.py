@@ -163,6 +163,7 @@ def test_sweep_writes_one_row_per_point_with_si_columns(swept):
     assert (done["twist_per_m"].abs() < 1e-3 * done["curvature_k1_per_m"]).all()
     assert (done["dofs"] > 0).all() and (done["wall_s"] > 0).all()
     assert (out / "table.png").stat().st_size > 0
+    assert "sweep: 0 done, 0 failed, 4 remaining" in proc.stderr and "2 done, 2 failed, 0 remaining" in proc.stderr
     manifest = json.loads((out / "sweep.json").read_text())
     assert manifest["keys"] == ["load.lambda_par", "layers.top.fiber_angle", "solver.max_steps"]
 

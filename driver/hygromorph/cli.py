@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | show | figures.
+"""Command line: hygromorph run | material | show | figures | sweep | table | accuracy.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure, 2 bad input (nothing launched),
 3 the solver did not converge (what it computed is in the output folder).
@@ -212,6 +212,71 @@ def cmd_material(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stopped_code(signal_name: str) -> int:
+    return 130 if signal_name == "SIGINT" else 143
+
+
+def _check_jobs(jobs: int | None) -> None:
+    if jobs is not None and jobs < 1:
+        raise SceneError("--jobs", f"{jobs} is not a number of processes", "give 1 or more")
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import SweepError, load_sweep, run_sweep
+
+    _check_jobs(args.jobs)
+    sweep = load_sweep(Path(args.sweep))
+    out = Path(args.out)
+    try:
+        outcome, table = run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality,
+                                   overrides=args.set, render=not args.no_pictures, progress=not args.quiet)
+    except SweepError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(f"sweep {sweep.name}: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
+          f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
+    if outcome.stopped_by:
+        print(f"hygromorph: sweep stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
+        return _stopped_code(outcome.stopped_by)
+    return EXIT_NOT_CONVERGED if outcome.failed else 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from .sweep import read_manifest, rebuild_table
+
+    out = Path(args.dir)
+    if read_manifest(out).get("kind") == "accuracy":
+        from .accuracy import write_accuracy
+
+        table = write_accuracy(out)
+        print(f"table: {out}/table.csv, {out}/accuracy.csv ({len(table)} rows), plot: {out}/accuracy.png")
+        return 0
+    table = rebuild_table(out)
+    print(f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
+    return 0
+
+
+def cmd_accuracy(args: argparse.Namespace) -> int:
+    from .accuracy import run_accuracy
+    from .sweep import SweepError
+
+    _check_jobs(args.jobs)
+    raw = load_scene_file(Path(args.scene))
+    out = Path(args.out)
+    try:
+        outcome, table = run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs,
+                                      force=args.force, progress=not args.quiet, source=Path(args.scene))
+    except SweepError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(f"accuracy: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
+          f"{out}/accuracy.csv, {out}/accuracy.png")
+    if outcome.stopped_by:
+        print(f"hygromorph: stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
+        return _stopped_code(outcome.stopped_by)
+    return EXIT_NOT_CONVERGED if outcome.failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hygromorph", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -263,6 +328,39 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only this figure (repeatable; default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("sweep", help="run a parameter sweep (resumable) into a table",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
+    p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
+    p.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
+    p.add_argument("--force", action="store_true", help="run again the points that failed (converged points never rerun)")
+    p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
+                   help="mesh quality of every point (overrides the sweep file's quality)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="override a value of the base scene for every point (repeatable)")
+    p.add_argument("--no-pictures", action="store_true", help="no shape.png per point")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("table", help="rebuild a sweep's table.csv and table.png from its point folders",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("dir", help="output folder of `hygromorph sweep` or `hygromorph accuracy`")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("accuracy", help="error and cost of a ladder of discretisations of one scene",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
+    p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
+    p.add_argument("--ladder", default="paper",
+                   help="ladder of discretisations: paper (hours), smoke (minutes), coarse (short test strips)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
+    p.add_argument("--force", action="store_true", help="run again the levels that failed")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="override a scene value (not mesh.*: the ladder sets those) (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_accuracy)
     return parser
 
 

@@ -25,6 +25,8 @@ def _scene_from(args: argparse.Namespace) -> dict[str, Any]:
     overrides = list(args.set or [])
     if getattr(args, "quality", None):
         overrides.append(f'mesh.quality="{args.quality}"')
+    if getattr(args, "mode", None):
+        overrides.append(f'solver.transient_mode="{args.mode}"')
     return resolve(apply_overrides(raw, overrides))
 
 
@@ -115,6 +117,18 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("factorizations", "tangent factorisations"),
         ("error", "what went wrong"),
     )),
+    ("transient", (
+        ("transient_mode", "coupled diffusion or a quasi-static sequence of steady states"),
+        ("transient_mode_reason", ""),
+        ("time_reached", "last accepted time"),
+        ("time_steps", "accepted time steps"),
+        ("settled", "1: mu reached mu_ext everywhere before the end time"),
+        ("water_mol", "water taken up by the active layer since t = 0"),
+        ("uptake_mol", "time-integrated flux through its boundary (equals water_mol)"),
+        ("displacement_dofs", "displacement unknowns"),
+        ("mu_dofs", "chemical potential unknowns (inside the active layer)"),
+        ("frames", "states saved in series.pvd"),
+    )),
     ("run", (
         ("scene", "scene name"),
         ("hash", "identity of the resolved scene and solver version"),
@@ -148,6 +162,9 @@ def _format_value(value: Any, unit: str) -> tuple[str, str]:
     return one(value), shown_unit if not isinstance(value, (bool, str)) else ""
 
 
+LONG_TEXT = 40
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """A run's summary as an aligned table: group, name, value, unit (lengths in mm), meaning."""
     units = summary.get("units", {})
@@ -161,8 +178,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         for key, meaning in rows:
             text, unit = _format_value(summary[key], units.get(key, ""))
             table.append((group, key, text, unit, meaning))
+    # long texts (errors, reasons) go after the aligned columns rather than widening them
+    short = [r for r in table if len(r[2]) <= LONG_TEXT]
     name_w = max((len(r[1]) for r in table), default=4)
-    value_w = max((len(r[2]) for r in table), default=5)
+    value_w = max((len(r[2]) for r in short), default=5)
     unit_w = max((len(r[3]) for r in table), default=4)
     lines = []
     current = None
@@ -170,7 +189,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         if group != current:
             lines.append(f"{group}:")
             current = group
-        lines.append(f"  {key:<{name_w}}  {text:>{value_w}}  {unit:<{unit_w}}  {meaning}".rstrip())
+        if len(text) > LONG_TEXT:
+            lines.append(f"  {key:<{name_w}}  {text}")
+        else:
+            lines.append(f"  {key:<{name_w}}  {text:>{value_w}}  {unit:<{unit_w}}  {meaning}".rstrip())
     for warning in summary.get("warnings", []) or []:
         lines.append(f"warning: {warning}")
     return "\n".join(lines)
@@ -297,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     scene_options(p, True)
     p.add_argument("--out", default=None, help="output folder (default: results/<scene name>)")
     p.add_argument("--quiet", action="store_true", help="no progress line (the full log is in OUT/log.txt)")
+    p.add_argument("--mode", choices=("auto", "coupled", "quasi-static"), default=None,
+                   help="transient scenes: solve the diffusion (coupled), a sequence of steady states (quasi-static), "
+                   "or choose from the diffusion and ramp times (auto; overrides solver.transient_mode)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("material", help="swelling states and moduli C(mu) of the active layer",

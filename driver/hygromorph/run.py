@@ -27,6 +27,7 @@ import pandas as pd
 from . import __version__
 from .freefem import FreeFemError, freefem_version, run_script
 from .mesh import BoxMesh, write_box_mesh
+from .schema import SceneError
 from .scene import freefem_arguments, scene_hash, to_toml
 from .shapes import midline_frame, shape_measures
 
@@ -140,6 +141,47 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
     return summary
 
 
+QUASI_STATIC_RATIO = 1e-3  # diffusion time over ramp time below which `auto` goes quasi-static
+
+
+def transient_mode(scene: dict[str, Any]) -> tuple[str, str]:
+    """The mode a transient scene runs in, and why (coupled or quasi-static)."""
+    load, top = scene["load"], scene["layers"]["top"]
+    requested = scene["solver"]["transient_mode"]
+    diffusion_time = scene["geometry"]["thickness_top"] ** 2 / top["diffusivity"]
+    if load["profile"] == "sine" or requested == "coupled":
+        if requested == "quasi-static":
+            raise SceneError("solver.transient_mode", "the quasi-static mode follows monotone loads only (ramp or step)",
+                             "use 'coupled' for a humidity cycle")
+        return "coupled", f"coupled: diffusion time h_top^2/D = {diffusion_time:.3g} s"
+    loading_time = load["ramp_time"] if load["profile"] == "ramp" else 0.0
+    why = (f"diffusion time h_top^2/D = {diffusion_time:.3g} s, loading time {loading_time:.3g} s")
+    if requested == "quasi-static":
+        return "quasi-static", f"quasi-static (as asked): {why}"
+    if loading_time > 0 and diffusion_time < QUASI_STATIC_RATIO * loading_time:
+        return "quasi-static", (f"quasi-static: {why}, {loading_time / diffusion_time:.2g} times longer; the strip passes "
+                                "through steady states (solver.transient_mode = 'coupled' solves the diffusion)")
+    return "coupled", f"coupled: {why}"
+
+
+def quasi_static_scene(scene: dict[str, Any]) -> dict[str, Any]:
+    """The steady scene whose load path is the quasi-static history of a transient ramp or step."""
+    steady = json.loads(json.dumps(scene))
+    steady["load"]["kind"] = "steady"
+    return steady
+
+
+def quasi_static_history(history: pd.DataFrame, scene: dict[str, Any]) -> pd.DataFrame:
+    """Maps the steady load path (load fraction s) to time: mu_ext(t) = mu0 + s (mu_ext - mu0)."""
+    load, mu0 = scene["load"], scene["environment"]["mu0"]
+    s = history["load_fraction"]
+    ramp = load["ramp_time"] if load["profile"] == "ramp" else 0.0
+    out = history.copy()
+    out.insert(1, "t", s * ramp)
+    out.insert(2, "mu_ext", mu0 + s * (load["mu_ext"] - mu0))
+    return out
+
+
 def with_step_measures(history: pd.DataFrame, lines_dir: Path) -> pd.DataFrame:
     """Adds the mean curvatures k1, k2 and twist (1/m) of every accepted step to a transient history."""
     rows = []
@@ -181,12 +223,18 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
 
     t0 = time.monotonic()
     mesh_path = write_box_mesh(base_mesh(scene), raw / "mesh.msh")
-    args = freefem_arguments(scene) + ["-hm_mesh_file", str(mesh_path), "-hm_mesh_refine", str(scene["mesh"]["refine"]),
-                                       "-hm_output_dir", str(raw)]
+    transient = scene["load"]["kind"] == "transient"
+    mode, why = transient_mode(scene) if transient else ("steady", "")
+    if why and progress:
+        progress(f"hm-info {why}")
+    solved = quasi_static_scene(scene) if mode == "quasi-static" else scene
+    args = freefem_arguments(solved) + ["-hm_mesh_file", str(mesh_path), "-hm_mesh_refine", str(scene["mesh"]["refine"]),
+                                        "-hm_output_dir", str(raw)]
+    if mode == "quasi-static":
+        args += ["-hm_output_step_lines", "1"]
     error = ""
     try:
-        transient = scene["load"]["kind"] == "transient"
-        script = (TRANSIENT_SCRIPTS if transient else SCRIPTS)[scene["mesh"]["order"]]
+        script = (TRANSIENT_SCRIPTS if mode == "coupled" else SCRIPTS)[scene["mesh"]["order"]]
         ff = run_script(script, args, raw, out / "log.txt", progress)
         returncode, error = ff.returncode, ff.error_line
     except FreeFemError as err:
@@ -207,6 +255,8 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
             copy_atomic(raw / name, out / name)
     if (raw / "history.csv").exists():
         history = pd.read_csv(raw / "history.csv")
+        if mode == "quasi-static":
+            history = quasi_static_history(history, scene)
         if (raw / "lines").is_dir():
             history = with_step_measures(history, raw / "lines")
         write_atomic(out / "history.csv", history.to_csv(index=False))
@@ -216,6 +266,9 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         error = f"FreeFEM exited with code {returncode}"
     summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
                                                   "wall_s": wall, "freefem_version": version})
+    if transient:
+        summary["transient_mode"] = mode
+        summary["transient_mode_reason"] = why
     if render and (out / "shape.vtu").exists() and result:
         try:
             from .render import render_shape

@@ -189,6 +189,9 @@ def _check_transient(scene: dict[str, Any]) -> None:
     if mesh["order"] == 2 and mesh["elements_top"] * mesh["refine"] < 2:
         raise SceneError("mesh.elements_top", "with mesh.order = 2 (mu in P1) one element through the top layer leaves "
                          "mu no node inside it", "use mesh.elements_top >= 2, or mesh.order = 3 (mu in P2)")
+    if scene["load"]["profile"] == "sine" and s["transient_mode"] == "quasi-static":
+        raise SceneError("solver.transient_mode", "the quasi-static mode follows monotone loads only (ramp or step)",
+                         "use 'coupled' or 'auto' for a humidity cycle")
     if s["min_time_step"] > s["initial_time_step"]:
         raise SceneError("solver.min_time_step", f"{s['min_time_step']:g} s exceeds solver.initial_time_step = "
                          f"{s['initial_time_step']:g} s")

@@ -135,6 +135,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
+        "transient_mode": Key(str, "auto", doc="transient: coupled (diffusion and deformation), quasi-static (a "
+                              "sequence of steady solves at mu_ext(t), for ramps and steps), or auto (quasi-static "
+                              "when the diffusion time h_top^2/D is below 1e-3 of the ramp time)",
+                              choices=("auto", "coupled", "quasi-static")),
         "time_tolerance": Key(float, 1e-3, "", "transient: local error per time step (backward Euler), on mu relative "
                               "to |mu_ext - mu0| and on J relative to its free-swelling change", low=1e-8, high=0.5),
         "initial_time_step": positive(1.0, "s", "transient: first time step", high=1e9),

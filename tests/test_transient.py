@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -100,3 +101,49 @@ def test_transient_run_writes_history_series_and_shape_measures(step_run):
     assert json.loads((out / "summary.json").read_text())["units"]["water_mol"] == "mol"
     # the strip bends as the water comes in: the tip moves by a fraction of the thickness or more
     assert abs(history["tip_uz"].iloc[-1]) > 2e-5
+
+
+# Fig. 6 on a short strip (10 mm x 2 mm, same layers and ramp): Table 1's D makes the diffusion
+# time (1e-3 s) 6e5 times shorter than the ramp, so the coupled solution passes through the
+# steady states that the quasi-static mode computes.
+FIG6_SHORT = ["geometry.length=0.01", "geometry.width=0.002", 'mesh.quality="custom"', "mesh.order=2",
+              "mesh.elements_length=6", "mesh.elements_width=2", "mesh.elements_top=2", "mesh.elements_bottom=1"]
+
+
+@pytest.fixture(scope="module")
+def fig6_both_modes(tmp_path_factory):
+    from hygromorph.scene import apply_overrides, load_scene_file
+    from conftest import REPO
+
+    raw = load_scene_file(REPO / "cases" / "fig6.toml")
+    runs = {}
+    for mode in ("coupled", "quasi-static"):
+        scene = resolve(apply_overrides(raw, FIG6_SHORT + [f'solver.transient_mode="{mode}"']))
+        out = tmp_path_factory.mktemp(mode)
+        runs[mode] = (run_scene(scene, out, render=False), pd.read_csv(out / "history.csv"))
+    return runs
+
+
+def test_auto_mode_chooses_quasi_static_for_table_1_diffusivity():
+    from hygromorph.run import transient_mode
+    from hygromorph.scene import load_scene_file
+    from conftest import REPO
+
+    mode, why = transient_mode(resolve(load_scene_file(REPO / "cases" / "fig6.toml")))
+    assert mode == "quasi-static" and "diffusion time" in why
+    mode, _ = transient_mode(resolve(load_scene_file(REPO / "cases" / "slow-wetting.toml")))
+    assert mode == "coupled"
+
+
+def test_coupled_fig6_ends_at_the_steady_shape_and_follows_the_quasi_static_path(fig6_both_modes):
+    """The end state of the coupled run is the steady shape at mu_ext = -30 J/mol (the quasi-static
+    run is the steady solver's load path) to 1e-5 of the tip displacement; along the ramp the two
+    agree to 3 %, the error of interpolating the quasi-static path between its load steps."""
+    (coupled, ch), (quasi, qh) = fig6_both_modes["coupled"], fig6_both_modes["quasi-static"]
+    assert coupled["converged"] and quasi["converged"]
+    assert coupled["transient_mode"] == "coupled" and quasi["transient_mode"] == "quasi-static"
+    a, b = np.array(coupled["tip_displacement"]), np.array(quasi["tip_displacement"])
+    assert np.linalg.norm(a - b) <= 1e-5 * np.linalg.norm(b)
+    for column in ("tip_ux", "tip_uy", "tip_uz"):
+        along = np.interp(ch["t"], qh["t"], qh[column])
+        assert np.max(np.abs(along - ch[column])) <= 0.03 * np.max(np.abs(qh[column]))

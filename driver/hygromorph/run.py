@@ -5,6 +5,7 @@ Output folder (SI units everywhere):
   history.csv   one row per accepted load step    midline.csv   lines, frame, k1, k2, tau along X
   newton.csv    one row per Newton iteration      shape.vtu     ParaView file (Warp By Vector)
   shape.png     picture of the deformed strip     log.txt       FreeFEM's full console output
+  series.pvd    transient: ParaView time series   morph.gif     transient: the shape through time
   raw/          FreeFEM's own files (mesh.msh, params.csv, result.csv, lines.csv, ...)
 Every file is written atomically (a temporary file renamed into place): a reader never sees a
 half-written result, and an interrupted or failed run leaves what it computed with
@@ -276,5 +277,14 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         except Exception as err:  # a picture must never cost the results
             summary.setdefault("warnings", []).append(f"shape.png not written: {err}")
             print(f"hygromorph: warning: shape.png not written: {err}", file=sys.stderr)
+    if render and (out / "series.pvd").exists():
+        try:
+            from .render import render_animation
+            frames = pd.read_csv(raw / "frames.csv")
+            render_animation([(out / "series" / f, t, mu) for f, t, mu in zip(frames["file"], frames["t"], frames["mu_ext"])
+                              if (out / "series" / f).exists()], out / "morph.gif", title=scene["name"])
+        except Exception as err:  # a picture must never cost the results
+            summary.setdefault("warnings", []).append(f"morph.gif not written: {err}")
+            print(f"hygromorph: warning: morph.gif not written: {err}", file=sys.stderr)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary

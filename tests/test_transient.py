@@ -147,3 +147,34 @@ def test_coupled_fig6_ends_at_the_steady_shape_and_follows_the_quasi_static_path
     for column in ("tip_ux", "tip_uy", "tip_uz"):
         along = np.interp(ch["t"], qh["t"], qh[column])
         assert np.max(np.abs(along - ch[column])) <= 0.03 * np.max(np.abs(qh[column]))
+
+
+# Fixed time steps (time_tolerance at its largest, max_time_step = initial_time_step = dt) on the
+# fast ramp with slow diffusion, read at the end of the ramp (t = 2 s), where the strip lags most.
+TIME_STEPS = (0.2, 0.1, 0.05)
+
+
+@pytest.fixture(scope="module")
+def fixed_step_runs(tmp_path_factory):
+    results = {}
+    for dt in TIME_STEPS:
+        scene = dict(STEP_SCENE, solver={"initial_time_step": dt, "max_time_step": dt, "time_tolerance": 0.5,
+                                         "transient_mode": "coupled"},
+                     load=dict(STEP_SCENE["load"], end_time=2.0), output={"frames": 2})
+        out = tmp_path_factory.mktemp(f"dt{dt}")
+        results[dt] = run_scene(resolve(scene), out, render=False)
+    return results
+
+
+def test_backward_euler_converges_at_first_order_in_time(fixed_step_runs):
+    """Observed order of the tip displacement and of the water uptake at t = 2 s over dt = 0.2,
+    0.1, 0.05 s is 1 (backward Euler) within 0.25, and the finest error (Richardson estimate) is
+    below 1 % of the value."""
+    for name in ("tip_uz", "water_mol"):
+        values = [s["tip_displacement"][2] if name == "tip_uz" else s["water_mol"] for s in
+                  (fixed_step_runs[dt] for dt in TIME_STEPS)]
+        d1, d2 = values[0] - values[1], values[1] - values[2]
+        order = np.log2(d1 / d2)
+        assert 0.75 < order < 1.25, (name, values, order)
+        error_finest = abs(d2) / (2 ** order - 1)
+        assert error_finest < 0.01 * abs(values[2]), (name, values)

@@ -178,3 +178,56 @@ def test_backward_euler_converges_at_first_order_in_time(fixed_step_runs):
         assert 0.75 < order < 1.25, (name, values, order)
         error_finest = abs(d2) / (2 ** order - 1)
         assert error_finest < 0.01 * abs(values[2]), (name, values)
+
+
+# A laterally confined active layer (rollers on every side face and on the bottom, solvent through
+# its top face and the interface only) after a small step of mu_ext swells in one dimension.
+# Linearised at mu0 (MODEL.md's law): the vertical stress S_c33 = C3333 eps - (C3311 l_par' +
+# (C3322 + C3333) l_perp') dmu = 0 gives J - 1 = eps = alpha dmu (fiber frame, l' = d lambda / d mu),
+# and (4.9) with Omega M = D (1 - 1/J0) / (R T) at C = I becomes mu_t = D_eff mu_zz with
+# D_eff = D (1 - 1/J0) / (R T alpha). The uptake through both faces of a layer of thickness h is
+# Crank's series M(t)/M_inf = 1 - sum 8/((2n+1)^2 pi^2) exp(-(2n+1)^2 pi^2 D_eff t / h^2)
+# (J. Crank, The Mathematics of Diffusion, 2nd ed., 1975, eq. 4.18).
+CONFINED = {
+    "name": "confined",
+    "geometry": {"length": 0.001, "width": 0.001},
+    "boundary": {"support": "confined"},
+    "layers": {"top": {"model": "active", "fiber_angle": 30.0, "diffusivity": 1e-9}},
+    "load": {"kind": "transient", "profile": "step", "mu_ext": -99.0, "end_time": 100.0},
+    "solver": {"initial_time_step": 0.01, "time_tolerance": 1e-3, "transient_mode": "coupled", "settle_tolerance": 1e-4},
+    "mesh": {"quality": "custom", "elements_length": 2, "elements_width": 2, "elements_top": 8, "elements_bottom": 1,
+             "order": 2},
+    "output": {"frames": 2},
+}
+
+
+def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_diffusivity(tmp_path):
+    """Uptake fraction within 0.01 of the series for t > 0.02 h^2/D_eff (the first instants need a
+    finer mesh at the faces), and the final uptake within 1 % of the linearised alpha dmu V / Omega."""
+    from hygromorph.material import material_table
+
+    scene = resolve(CONFINED)
+    summary = run_scene(scene, tmp_path, render=False)
+    assert summary["converged"] and summary["settled"], summary.get("error")
+    mu0, dmu = scene["environment"]["mu0"], CONFINED["load"]["mu_ext"] - scene["environment"]["mu0"]
+    table = material_table(scene, [mu0 - 0.01, mu0, mu0 + 0.01])
+    dlpar = (table["lambda_par"].iloc[2] - table["lambda_par"].iloc[0]) / 0.02
+    dlperp = (table["lambda_perp"].iloc[2] - table["lambda_perp"].iloc[0]) / 0.02
+    c = table.iloc[1]
+    alpha = (c["C3311"] * dlpar + (c["C3322"] + c["C3333"]) * dlperp) / c["C3333"]
+    j0 = c["lambda0_par"] * c["lambda0_perp"] ** 2
+    env = scene["environment"]
+    d_eff = scene["layers"]["top"]["diffusivity"] * (1 - 1 / j0) / (env["gas_constant"] * env["temperature"] * alpha)
+    h = scene["geometry"]["thickness_top"]
+    volume = scene["geometry"]["length"] * scene["geometry"]["width"] * h
+    assert summary["water_mol"] == pytest.approx(alpha * dmu * volume / env["molar_volume"], rel=0.01)
+
+    history = pd.read_csv(tmp_path / "history.csv")
+    t = history["t"].to_numpy()
+    n = np.arange(200)[:, None]
+    exact = 1 - (8 / ((2 * n + 1) ** 2 * np.pi ** 2)
+                 * np.exp(-((2 * n + 1) ** 2) * np.pi ** 2 * d_eff * t[None, :] / h ** 2)).sum(axis=0)
+    numerical = history["water_mol"].to_numpy() / history["water_mol"].iloc[-1]
+    late = t > 0.02 * h ** 2 / d_eff
+    assert late.sum() > 20
+    assert np.max(np.abs(numerical[late] - exact[late])) < 0.01

@@ -170,6 +170,8 @@ def _check_consistency(scene: dict[str, Any]) -> None:
         raise SceneError("layers.top.model", "no active layer: nothing would deform", "set one layer's model to 'active'")
     if load["kind"] == "transient":
         _check_transient(scene)
+    elif scene["boundary"]["support"] == "confined":
+        raise SceneError("boundary.support", "'confined' is a support of transient scenes", "use 'clamp' or 'free'")
     s = scene["solver"]
     if s["min_step"] > s["initial_step"]:
         raise SceneError("solver.min_step", f"{s['min_step']:g} exceeds solver.initial_step = {s['initial_step']:g}")
@@ -178,12 +180,13 @@ def _check_consistency(scene: dict[str, Any]) -> None:
 
 
 def _check_transient(scene: dict[str, Any]) -> None:
+    """What the coupled solver needs (nothing is launched when these fail)."""
     layers, mesh, s = scene["layers"], scene["mesh"], scene["solver"]
     if layers["top"]["model"] != "active" or layers["bottom"]["model"] != "passive":
         raise SceneError("layers.bottom.model", "a transient scene needs an active top layer on a passive bottom layer",
                          "the coupled solver has mu unknowns in the top layer only (section 5)")
-    if scene["boundary"]["support"] != "clamp":
-        raise SceneError("boundary.support", "a transient scene is clamped at x = 0", "set boundary.support = 'clamp'")
+    if scene["boundary"]["support"] == "free":
+        raise SceneError("boundary.support", "a transient scene is clamped or confined", "set boundary.support = 'clamp'")
     if mesh["order"] == 1:
         raise SceneError("mesh.order", "P1 locks in bending and leaves mu no interior node", "use mesh.order = 2 or 3")
     if mesh["order"] == 2 and mesh["elements_top"] * mesh["refine"] < 2:

@@ -101,8 +101,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "end_time": positive(3600.0, "s", "last time; ramps and steps stop earlier once mu has settled", high=1e10),
     },
     "boundary": {
-        "support": Key(str, "clamp", doc="clamp: face x = 0 fixed; free: 3-2-1 point supports (no stress)",
-                       choices=("clamp", "free")),
+        "support": Key(str, "clamp", doc="clamp: face x = 0 fixed; free: 3-2-1 point supports (no stress); confined "
+                       "(transient only): rollers on the side and bottom faces, solvent through the active layer's top "
+                       "face and the interface only (one-dimensional swelling)", choices=("clamp", "free", "confined")),
     },
     "mesh": {
         "quality": Key(str, "standard", doc="preset discretisation (see QUALITY); custom: the explicit sizes below",

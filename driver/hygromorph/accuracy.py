@@ -24,7 +24,6 @@ accuracy.csv (one row per level) and accuracy.png (error against wall time, Pare
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -33,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from .schema import QUALITY, SceneError
-from .sweep import (FolderLock, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
+from .sweep import (FolderLock, save_figure, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
                     write_manifest)
 
 OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m")
@@ -222,10 +221,7 @@ def plot_accuracy(acc: pd.DataFrame, path: Path, title: str) -> None:
     ax.grid(True, which="both", alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)
 
 
 def write_accuracy(out: Path) -> pd.DataFrame:

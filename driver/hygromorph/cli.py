@@ -30,6 +30,16 @@ def _scene_from(args: argparse.Namespace) -> dict[str, Any]:
     return resolve(apply_overrides(raw, overrides))
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a default only where there is one worth showing (not None, [], False, or one the help names)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, [], False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return super()._get_help_string(action)
+
+
 class Progress:
     """A live status line on stderr from the solver's progress lines."""
 
@@ -51,6 +61,11 @@ class Progress:
                     text += f"  ~{elapsed * (1 - load) / load:.0f} s left on this stage"
             except ValueError:
                 pass
+        elif "time" in fields and "step" in fields and "end" in fields:
+            text = (f"[{elapsed:6.0f} s] step {fields['step']}  t {float(fields['time']):.4g} s of {float(fields['end']):.4g} s"
+                    f"  dt {float(fields.get('dt', 0)):.3g} s  mu_ext {float(fields.get('mu_ext', 0)):.4g} J/mol"
+                    f"  newton {fields.get('newton', '?')}  residual {fields.get('residual', '?')}"
+                    f"  rejected {fields.get('rejected', '0')}")
         else:
             text = f"[{elapsed:6.0f} s] " + line.removeprefix("hm-progress ").removeprefix("hm-info ")
         if self.enabled:
@@ -301,7 +316,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hygromorph", description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=HelpFormatter)
     parser.add_argument("--version", action="version", version=f"hygromorph {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -315,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
                        help="mesh quality preset (overrides mesh.quality)")
 
-    p = sub.add_parser("run", help="solve a scene", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser("run", help="solve a scene", formatter_class=HelpFormatter)
     scene_options(p, True)
     p.add_argument("--out", default=None, help="output folder (default: results/<scene name>)")
     p.add_argument("--quiet", action="store_true", help="no progress line (the full log is in OUT/log.txt)")
@@ -325,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("material", help="swelling states and moduli C(mu) of the active layer",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     scene_options(p, False)
     p.add_argument("--mu", type=float, action="append", default=None, metavar="MU",
                    help="chemical potential in J/mol (repeatable; default: mu0 and the scene's mu_ext)")
@@ -333,7 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("table", "csv"), default="table", help="output format")
     p.set_defaults(func=cmd_material)
 
-    p = sub.add_parser("show", help="print a run's summary", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser("show", help="print a run's summary", formatter_class=HelpFormatter)
     p.add_argument("dir", help="output folder of a run")
     p.set_defaults(func=cmd_show)
 
@@ -342,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("figures", help="the paper's Figs. 3-5 as multi-panel PNGs from the shipped scenes",
                        description="Runs the shipped scenes of each figure (cases/*.toml), reusing a run folder "
                        "whose summary.json has the resolved scene's hash, and writes OUT/<figure>.png.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     p.add_argument("--out", default="results/figures", help="folder for fig3.png, fig4.png, fig5.png")
     p.add_argument("--quality", choices=("draft", "standard", "fine"), default=argparse.SUPPRESS,
                    help="mesh quality preset for every scene (default: each scene's mesh.quality)")
@@ -355,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("sweep", help="run a parameter sweep (resumable) into a table",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
     p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
     p.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
@@ -369,12 +384,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("table", help="rebuild a sweep's table.csv and table.png from its point folders",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     p.add_argument("dir", help="output folder of `hygromorph sweep` or `hygromorph accuracy`")
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("accuracy", help="error and cost of a ladder of discretisations of one scene",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
     p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
     p.add_argument("--ladder", default="paper",

@@ -177,9 +177,10 @@ def test_show_prints_an_aligned_table_with_lengths_in_mm(tiny_runs):
 
 
 def test_figures_help_lists_every_option_with_its_default():
+    """Every option with a value states its default; an on/off flag shows no "(default: False)"."""
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices["figures"]
     text = " ".join(sub.format_help().split())
     for option, default in (("--out OUT", "(default: results/figures)"), ("--quality", "(default: each scene's mesh.quality)"),
-                            ("--from RUNS_DIR", "(default: results)"), ("--figure", "default: all)"),
-                            ("--quiet", "(default: False)")):
+                            ("--from RUNS_DIR", "(default: results)"), ("--figure", "default: all)")):
         assert option in text and default in text.split(option, 2)[-1].split(" --")[0], option
+    assert "--quiet" in text and "(default: False)" not in text and "(default: None)" not in text

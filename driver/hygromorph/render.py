@@ -374,7 +374,7 @@ def _temporary_beside(path: Path) -> Path:
     return Path(tmp)
 
 
-def _save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
+def save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
     """Saves a figure through a temporary file renamed into place, and closes it."""
     tmp = _temporary_beside(path)
     try:
@@ -412,7 +412,7 @@ def render_shape(vtu: Path, png: Path, scene: dict[str, Any], summary: dict[str,
     cax.tick_params(labelsize=7)
     fig.text(0.01, 0.975, scene.get("description") or scene.get("name", ""), fontsize=10, va="top")
     fig.text(0.01, 0.015, caption(scene, summary), fontsize=8)
-    return _save_atomic(fig, png)
+    return save_atomic(fig, png)
 
 
 @dataclass(frozen=True)
@@ -474,7 +474,7 @@ def render_panels(panels: Sequence[Panel], png: Path, title: str = "", columns: 
         cax.tick_params(labelsize=7)
     if title:
         fig.text(0.01, 1.0 - 0.08 / height, title, fontsize=11, va="top")
-    return _save_atomic(fig, png)
+    return save_atomic(fig, png)
 
 
 def render_animation(frames: Sequence[tuple[Path, float, float]], out_gif: Path, field_name: str = "c_over_c0",

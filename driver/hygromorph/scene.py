@@ -21,15 +21,20 @@ from .schema import (LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SC
 META_KEYS = {"name", "description"}
 
 
-def load_scene_file(path: Path) -> dict[str, Any]:
-    """Reads a scene TOML file (no validation)."""
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """Reads a TOML file; SceneError naming the file when it is missing or not TOML."""
     try:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            return tomllib.load(f)
     except FileNotFoundError:
-        raise SceneError(str(path), "scene file not found") from None
+        raise SceneError(str(path), f"{what} not found") from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), f"not valid TOML: {err}") from None
+
+
+def load_scene_file(path: Path) -> dict[str, Any]:
+    """Reads a scene TOML file (no validation)."""
+    data = read_toml(path, "scene file")
     data.setdefault("name", path.stem)
     return data
 

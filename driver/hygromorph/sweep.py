@@ -40,7 +40,6 @@ import resource
 import signal
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait as wait_for
 from pathlib import Path
@@ -49,7 +48,7 @@ from typing import Any, Iterable
 import pandas as pd
 
 from . import __version__
-from .scene import apply_overrides, load_scene_file, resolve, scene_hash, set_dotted
+from .scene import apply_overrides, load_scene_file, read_toml, resolve, scene_hash, set_dotted
 from .schema import SceneError
 
 SWEEP_KEYS = {"base", "quality", "vary", "zip", "name", "description"}
@@ -172,13 +171,7 @@ def expand(vary: dict[str, Any], zipped: dict[str, Any] | None = None) -> tuple[
 
 def load_sweep(path: Path) -> Sweep:
     """Reads and checks a sweep file (the points' scenes are checked by `plan`)."""
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise SceneError(str(path), "sweep file not found") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(str(path), f"not valid TOML: {err}") from None
+    data = read_toml(path, "sweep file")
     for key in data:
         if key not in SWEEP_KEYS:
             raise SceneError(key, "unknown key of a sweep file", "allowed: " + ", ".join(sorted(SWEEP_KEYS)))
@@ -530,13 +523,10 @@ def plot_table(table: pd.DataFrame, keys: list[str], path: Path) -> None:
 
 
 def save_figure(fig: Any, path: Path) -> None:
-    """Writes a matplotlib figure to `path` through a temporary file (never half a PNG) and closes it."""
-    import matplotlib.pyplot as plt
+    """Writes a matplotlib figure to `path` atomically (never half a PNG) and closes it."""
+    from .render import save_atomic
 
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_atomic(fig, path, dpi=110)
 
 
 def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = False, quality: str | None = None,

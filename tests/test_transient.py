@@ -121,6 +121,7 @@ def fig6_both_modes(tmp_path_factory):
         scene = resolve(apply_overrides(raw, FIG6_SHORT + [f'solver.transient_mode="{mode}"']))
         out = tmp_path_factory.mktemp(mode)
         runs[mode] = (run_scene(scene, out, render=False), pd.read_csv(out / "history.csv"))
+        runs[mode + " folder"] = out
     return runs
 
 
@@ -231,3 +232,15 @@ def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_di
     late = t > 0.02 * h ** 2 / d_eff
     assert late.sum() > 20
     assert np.max(np.abs(numerical[late] - exact[late])) < 0.01
+
+
+def test_quasi_static_mode_writes_a_time_series_too(fig6_both_modes):
+    """Shapes at output.frames states spread over the ramp, with their times and mu_ext, for
+    ParaView and for the transient figures."""
+    out = fig6_both_modes["quasi-static folder"]
+    frames = pd.read_csv(out / "series.csv")
+    assert len(frames) >= 2 and frames["t"].is_monotonic_increasing
+    assert frames["t"].iloc[-1] == pytest.approx(600.0) and frames["mu_ext"].iloc[-1] == pytest.approx(-30.0)
+    assert all((out / "series" / f).exists() for f in frames["file"])
+    history = pd.read_csv(out / "history.csv")
+    assert {"t", "mu_ext", "curvature_k1", "twist"} <= set(history.columns)

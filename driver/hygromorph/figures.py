@@ -37,6 +37,7 @@ class Figure:
     name: str
     title: str
     panels: tuple[tuple[str, str], ...]
+    times: tuple[float, ...] = ()    # transient: one scene at these fractions of its ramp time
 
 
 FIGURES: dict[str, Figure] = {f.name: f for f in (
@@ -47,6 +48,10 @@ FIGURES: dict[str, Figure] = {f.name: f for f in (
            (("fig4a", "(a) θ = 0°"), ("fig4b", "(b) θ = 45°"), ("fig4c", "(c) θ = 90°"))),
     Figure("fig5", "Fig. 5: steady state after drying, μ from −100 to −350 J/mol, θ = 75°",
            (("fig5a", "(a) W = 1 mm: a helix"), ("fig5b", "(b) W = 5 mm: overlapping coils (no contact)"))),
+    Figure("fig6", "Fig. 6: wetting, μ_ext ramped from −100 to −30 J/mol over 10 min, θ = 45°",
+           (("fig6", ""),), times=(0.25, 0.5, 0.75, 1.0)),
+    Figure("fig7", "Fig. 7: drying, μ_ext ramped from −100 to −350 J/mol over 10 min, θ = 75°, W = 1 mm",
+           (("fig7", ""),), times=(0.25, 0.5, 0.75, 1.0)),
 )}
 
 
@@ -91,6 +96,8 @@ def ensure_run(name: str, quality: str | None, runs: Path,
 def make_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
                 say: Callable[[str], None] = lambda text: None) -> Path:
     """Runs (or reuses) a figure's scenes and writes OUT/<figure>.png."""
+    if figure.times:
+        return make_series_figure(figure, quality, runs, out, say)
     panels = []
     for scene_name, title in figure.panels:
         scene, summary, folder = ensure_run(scene_name, quality, runs, say)
@@ -102,6 +109,31 @@ def make_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
     quality_note = f"{quality} quality" if quality else "each scene's mesh quality"
     png = render_panels(panels, out / f"{figure.name}.png", title=f"{figure.title}   [{quality_note}]",
                         panel_size=(5.0, 4.0))
+    say(f"{figure.name}: {png}")
+    return png
+
+
+def make_series_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
+                       say: Callable[[str], None] = lambda text: None) -> Path:
+    """A transient figure: the saved states of one run nearest to the figure's times, in one box."""
+    import pandas as pd
+
+    scene_name = figure.panels[0][0]
+    scene, summary, folder = ensure_run(scene_name, quality, runs, say)
+    if not (folder / "series.csv").exists():
+        raise FigureError(f"{scene_name} left no series.csv in {folder}: {summary.get('error')} "
+                          f"(details in {folder}/log.txt)")
+    frames = pd.read_csv(folder / "series.csv")
+    ramp = scene["load"]["ramp_time"]
+    panels = []
+    for fraction in figure.times:
+        row = frames.iloc[(frames["t"] - fraction * ramp).abs().idxmin()]
+        panels.append(Panel(folder / "series" / row["file"], f"t = {row['t']:.0f} s, μ_ext = {row['mu_ext']:.0f} J/mol",
+                            field_of(scene)))
+    quality_note = f"{quality} quality" if quality else "the scene's mesh quality"
+    mode = summary.get("transient_mode", "")
+    png = render_panels(panels, out / f"{figure.name}.png", title=f"{figure.title}   [{quality_note}, {mode}]",
+                        columns=len(panels), shared_limits=True, panel_size=(4.4, 4.0))
     say(f"{figure.name}: {png}")
     return png
 

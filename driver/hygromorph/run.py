@@ -193,9 +193,14 @@ def with_step_measures(history: pd.DataFrame, lines_dir: Path) -> pd.DataFrame:
     return pd.concat([history.reset_index(drop=True), pd.DataFrame(rows)], axis=1)
 
 
-def write_series(raw: Path, out: Path) -> None:
-    """ParaView time series: out/series/frame_*.vtu and out/series.pvd (time in s)."""
+def write_series(raw: Path, out: Path, scene: dict[str, Any]) -> pd.DataFrame:
+    """ParaView time series: out/series/frame_*.vtu, out/series.pvd (time in s) and out/series.csv
+    (frame, t, mu_ext, file); the quasi-static mode's frames are at load fractions, mapped to time."""
     frames = pd.read_csv(raw / "frames.csv")
+    if "load_fraction" in frames.columns:
+        frames = quasi_static_history(frames, scene)
+    frames = frames[[c for c in ("frame", "step", "t", "mu_ext", "file") if c in frames.columns]]
+    write_atomic(out / "series.csv", frames.to_csv(index=False))
     series = out / "series"
     series.mkdir(exist_ok=True)
     entries = []
@@ -205,6 +210,7 @@ def write_series(raw: Path, out: Path) -> None:
             entries.append(f'    <DataSet timestep="{row["t"]:.9g}" part="0" file="series/{row["file"]}"/>')
     write_atomic(out / "series.pvd", '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                  + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
+    return frames
 
 
 def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] | None = None,
@@ -261,8 +267,8 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         if (raw / "lines").is_dir():
             history = with_step_measures(history, raw / "lines")
         write_atomic(out / "history.csv", history.to_csv(index=False))
-    if (raw / "frames.csv").exists():
-        write_series(raw, out)
+    if transient and (raw / "frames.csv").exists():
+        write_series(raw, out, scene)
     if returncode not in (0, 3) and not error:
         error = f"FreeFEM exited with code {returncode}"
     summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
@@ -280,7 +286,7 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     if render and (out / "series.pvd").exists():
         try:
             from .render import render_animation
-            frames = pd.read_csv(raw / "frames.csv")
+            frames = pd.read_csv(out / "series.csv")
             render_animation([(out / "series" / f, t, mu) for f, t, mu in zip(frames["file"], frames["t"], frames["mu_ext"])
                               if (out / "series" / f).exists()], out / "morph.gif", title=scene["name"])
         except Exception as err:  # a picture must never cost the results

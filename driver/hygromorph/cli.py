@@ -66,6 +66,9 @@ class Progress:
                     f"  dt {float(fields.get('dt', 0)):.3g} s  mu_ext {float(fields.get('mu_ext', 0)):.4g} J/mol"
                     f"  newton {fields.get('newton', '?')}  residual {fields.get('residual', '?')}"
                     f"  rejected {fields.get('rejected', '0')}")
+            t, end = float(fields["time"]), float(fields["end"])
+            if 0 < t < end:
+                text += f"  <= {elapsed * (end - t) / t:.0f} s left"
         else:
             text = f"[{elapsed:6.0f} s] " + line.removeprefix("hm-progress ").removeprefix("hm-info ")
         if self.enabled:

@@ -235,15 +235,32 @@ def _failed_summary(point: Point, error: str) -> dict[str, Any]:
             "hygromorph_version": __version__}
 
 
+class _Stopped(BaseException):
+    """A point process got SIGTERM or SIGINT outside FreeFEM (while meshing or writing results)."""
+
+
+def _stop_point(signum: int, _frame: Any) -> None:
+    raise _Stopped(signal.Signals(signum).name)
+
+
 def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: bool) -> None:
-    """Body of a point's process: one run, then point.json with the FreeFEM child's peak memory."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    """Body of a point's process: one run, then point.json with the FreeFEM child's peak memory.
+    A signal during FreeFEM is handled by freefem.run_script (the run records "interrupted");
+    one outside it is recorded here, unless the run had already finished its summary."""
+    signal.signal(signal.SIGTERM, _stop_point)
+    signal.signal(signal.SIGINT, _stop_point)
     from .run import run_scene, write_atomic
 
     out = Path(folder)
     try:
         run_scene(scene, out, render=render)
+    except _Stopped as stopped:
+        if point_state(out, point_hash) not in ("converged", "failed"):
+            out.mkdir(parents=True, exist_ok=True)
+            point = Point({}, scene, point_hash)
+            write_atomic(out / "summary.json",
+                         json.dumps(_failed_summary(point, f"interrupted by {stopped}"), indent=2) + "\n")
+        return
     except Exception as err:  # recorded as the point's failure; the other points go on
         out.mkdir(parents=True, exist_ok=True)
         point = Point({}, scene, point_hash)

@@ -57,5 +57,12 @@ accuracy: setup
 	$(HYGROMORPH) accuracy cases/fig3b.toml --out results/accuracy/fig3b --ladder paper
 	$(HYGROMORPH) accuracy cases/fig5a.toml --out results/accuracy/fig5a --ladder paper
 
+# Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
+# nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
+# not a test: hours on 2 cores, one run at a time; resumable (rerun it). LADDER=quick: 4 minutes.
+.PHONY: bench
+bench: setup
+	$(VENV)/bin/python -m hygromorph.bench --out bench $(if $(LADDER),--ladder $(LADDER))
+
 clean:
 	rm -rf results .pytest_cache

@@ -39,7 +39,7 @@ MIN_FREE_BYTES = 50 * 2**20
 UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
     "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
-    "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol",
+    "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "timings": "s (the *_cpu_s entries)",
 }
 
 
@@ -96,6 +96,10 @@ def base_mesh(scene: dict[str, Any]) -> BoxMesh:
                    m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
 
 
+TIMING_COUNTS = ("residual_evaluations", "tangent_assemblies", "chord_solves", "tangent_nnz")
+TIMING_KEYS = ("residual_cpu_s", "assembly_cpu_s", "factorization_cpu_s", "chord_solve_cpu_s", *TIMING_COUNTS)
+
+
 def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any]) -> dict[str, Any]:
     converged = bool(result.get("converged", 0)) and run_info["returncode"] == 0 and not run_info["error"]
     summary: dict[str, Any] = {
@@ -135,6 +139,11 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
                 "uptake_mol", "cpu_s"):
         if key in result:
             summary[key] = result[key]
+    if "path_assembly_cpu_s" in result:
+        # where the Newton iterations spend their time, per discretisation level (CPU s of FreeFEM, hm_newton.idp)
+        summary["timings"] = {level: {key: (int(result[level + "_" + key]) if key in TIMING_COUNTS else result[level + "_" + key])
+                                      for key in TIMING_KEYS if level + "_" + key in result}
+                              for level in ("path", "final")}
     summary["wall_s"] = run_info["wall_s"]
     summary["freefem_version"] = run_info["freefem_version"]
     summary["hygromorph_version"] = __version__

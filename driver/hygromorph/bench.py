@@ -1,0 +1,228 @@
+"""Benchmark: where a steady solve spends its time, on mesh ladders of the paper's scenes.
+
+`make bench` (python -m hygromorph.bench --out bench) runs, one at a time so that wall times are
+not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and a nested P2 run
+(load path on a coarse mesh, full-load Newton on the base mesh split refine^3 times) for memory at
+several hundred thousand dofs. Every level is a sweep point (sweep.py): its own folder named by
+the hash of its resolved scene, resumable, never computed twice; rerun the command to go on.
+
+Writes bench/results.csv, one row per level, measured at the level the answer is computed on
+(the final mesh of a nested run):
+  dofs, nnz                    unknowns and stored nonzeros of the tangent (upper triangle)
+  assembly_s                   one tangent assembly (moduli at the quadrature points + varf)
+  factorization_s              one MUMPS factorisation + solve (the first solve with a tangent)
+  residual_s                   one residual evaluation (kinematics, stresses, assembly of R)
+  assembly_over_factorization  assembly_s / factorization_s
+  newton_path, newton_final    Newton iterations on the load path's mesh and on the final one
+  load_steps, wall_s           accepted load steps; wall time measured by the driver
+  time_per_newton_s            (assembly + factorisation + residuals) per iteration, final level
+  peak_rss_mb, mb_per_kdof     peak resident memory of the FreeFEM process, and per 1000 dofs
+The split times are FreeFEM's CPU seconds (clock()); FreeFem++ is sequential, so they match the
+wall clock of an unloaded machine. bench/scaling.png: time per Newton iteration and total wall
+time against dofs, with the exponent of a least-squares power law per element order.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .scene import load_scene_file
+from .schema import SceneError
+from .sweep import FolderLock, ProgressLine, plan, run_points, save_figure, write_csv
+
+REPO = Path(__file__).resolve().parents[2]
+CASES = REPO / "cases"
+
+
+@dataclass(frozen=True)
+class Level:
+    """One benchmark run: a scene on one mesh (elements along, across, per layer; refine)."""
+
+    scene: str
+    order: int
+    length: int
+    width: int
+    layers: int
+    refine: int = 1
+
+    @property
+    def mesh(self) -> str:
+        text = f"{self.length}x{self.width}x({self.layers}+{self.layers})"
+        return text + (f" split {self.refine}" if self.refine > 1 else "")
+
+    def settings(self) -> dict[str, Any]:
+        return {"mesh.quality": "custom", "mesh.order": self.order, "mesh.elements_length": self.length,
+                "mesh.elements_width": self.width, "mesh.elements_top": self.layers,
+                "mesh.elements_bottom": self.layers, "mesh.refine": self.refine}
+
+
+# Smallest first within each scene, so that an interrupted benchmark has the cheap levels.
+LADDER: tuple[Level, ...] = (
+    Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2),
+    Level("fig3a", 2, 40, 4, 1), Level("fig3a", 2, 80, 4, 1), Level("fig3a", 2, 80, 8, 2),
+    Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 80, 4, 1),
+    Level("fig5a", 3, 20, 2, 1), Level("fig5a", 2, 40, 4, 1),
+    # memory: the load path on 11k P2 dofs, the full-load Newton on the mesh split 3^3 times
+    Level("fig3a", 2, 40, 4, 1, refine=3),
+    Level("fig3a", 3, 80, 4, 2),
+)
+QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1), Level("fig3a", 2, 10, 2, 1, refine=2))
+LADDERS = {"paper": LADDER, "quick": QUICK}
+
+COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
+           "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "wall_s",
+           "time_per_newton_s", "peak_rss_mb", "mb_per_kdof", "converged", "folder")
+
+
+def bench_points(levels: tuple[Level, ...], overrides: list[str]) -> list[tuple[Level, Any]]:
+    """(level, sweep point) pairs, scenes resolved and checked."""
+    pairs = []
+    for level in levels:
+        raw = load_scene_file(CASES / f"{level.scene}.toml")
+        (point,) = plan(raw, [level.settings()], overrides, level.scene)
+        pairs.append((level, point))
+    return pairs
+
+
+def _per(total: float, count: int) -> float:
+    return total / count if count else math.nan
+
+
+def level_row(level: Level, folder: Path) -> dict[str, Any] | None:
+    """The results.csv row of a finished level (None while pending)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    timings = summary.get("timings") or {}
+    nested = bool(summary.get("nested"))
+    t = timings.get("final" if nested else "path", {})
+    assemblies = int(t.get("tangent_assemblies", 0))
+    its = assemblies + int(t.get("chord_solves", 0))
+    work = sum(float(t.get(k, 0.0)) for k in ("assembly_cpu_s", "factorization_cpu_s", "chord_solve_cpu_s", "residual_cpu_s"))
+    try:
+        rss = json.loads((folder / "point.json").read_text()).get("peak_rss_bytes")
+    except (OSError, ValueError):
+        rss = None
+    dofs = int(summary.get("dofs", 0))
+    assembly = _per(float(t.get("assembly_cpu_s", math.nan)), assemblies)
+    factorization = _per(float(t.get("factorization_cpu_s", math.nan)), assemblies)
+    peak_mb = rss / 2**20 if rss else math.nan
+    return {
+        "scene": level.scene, "element": f"P{level.order}", "mesh": level.mesh, "dofs": dofs,
+        "nnz": int(t.get("tangent_nnz", 0)), "assembly_s": assembly, "factorization_s": factorization,
+        "residual_s": _per(float(t.get("residual_cpu_s", math.nan)), int(t.get("residual_evaluations", 0))),
+        "assembly_over_factorization": assembly / factorization if factorization else math.nan,
+        "newton_path": int(summary.get("newton_iterations_path", 0)),
+        "newton_final": int(summary.get("newton_iterations_final", 0)),
+        "load_steps": int(summary.get("load_steps", 0)), "rejected_steps": int(summary.get("rejected_steps", 0)),
+        "wall_s": float(summary.get("wall_s", math.nan)), "time_per_newton_s": _per(work, its),
+        "peak_rss_mb": peak_mb, "mb_per_kdof": peak_mb / (dofs / 1000.) if dofs else math.nan,
+        "converged": bool(summary.get("converged")), "folder": folder.name,
+    }
+
+
+def results_table(pairs: list[tuple[Level, Any]], out: Path) -> pd.DataFrame:
+    rows = [row for level, point in pairs if (row := level_row(level, out / point.folder)) is not None]
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def power_law(dofs: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+    """(exponent, prefactor) of the least-squares fit values = prefactor * dofs^exponent."""
+    ok = (dofs > 0) & np.isfinite(values) & (values > 0)
+    if ok.sum() < 2:
+        return math.nan, math.nan
+    slope, intercept = np.polyfit(np.log(dofs[ok]), np.log(values[ok]), 1)
+    return float(slope), float(math.exp(intercept))
+
+
+def plot_scaling(table: pd.DataFrame, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    done = table[table["converged"]]
+    for ax, column, label in ((axes[0], "time_per_newton_s", "time per Newton iteration (s)"),
+                              (axes[1], "wall_s", "total wall time (s)")):
+        for element, marker in (("P2", "o"), ("P3", "s")):
+            part = done[done["element"] == element]
+            if part.empty:
+                continue
+            x, y = part["dofs"].to_numpy(float), part[column].to_numpy(float)
+            exponent, prefactor = power_law(x, y)
+            ax.loglog(x, y, marker, label=f"{element}" + ("" if math.isnan(exponent) else f": ~ dofs^{exponent:.2f}"))
+            if not math.isnan(exponent):
+                xs = np.geomspace(x.min(), x.max(), 20)
+                ax.loglog(xs, prefactor * xs ** exponent, "--", lw=0.8, color=ax.lines[-1].get_color())
+            for xi, yi, scene in zip(x, y, part["scene"]):
+                ax.annotate(scene, (xi, yi), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.set_xlabel("dofs")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def machine() -> str:
+    return f"{platform.node()}, {os.cpu_count()} cores, {platform.machine()}, Python {platform.python_version()}"
+
+
+def run_bench(out: Path, ladder: str = "paper", overrides: list[str] | None = None, force: bool = False,
+              progress: bool = True) -> pd.DataFrame:
+    if ladder not in LADDERS:
+        raise SceneError("--ladder", f"unknown ladder {ladder!r}", "one of " + ", ".join(LADDERS))
+    pairs = bench_points(LADDERS[ladder], list(overrides or []))
+    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out):
+        line = ProgressLine(len({p.hash for _, p in pairs}), enabled=progress, label="bench")
+        run_points([p for _, p in pairs], out, jobs=1, force=force, render=False, progress=line)
+        table = results_table(pairs, out)
+        write_csv(table, out / "results.csv")
+        plot_scaling(table, out / "scaling.png", f"hygromorph bench ({ladder}), {date.today()}, {machine()}")
+    return table
+
+
+def format_table(table: pd.DataFrame) -> str:
+    shown = table.drop(columns=["folder"]).copy()
+    for column in ("assembly_s", "factorization_s", "residual_s", "wall_s", "time_per_newton_s"):
+        shown[column] = shown[column].map(lambda v: f"{v:.3g}")
+    for column in ("assembly_over_factorization", "peak_rss_mb", "mb_per_kdof"):
+        shown[column] = shown[column].map(lambda v: f"{v:.3g}")
+    return shown.to_string(index=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hygromorph.bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="bench", help="output folder (point folders, results.csv, scaling.png)")
+    parser.add_argument("--ladder", default="paper", choices=tuple(LADDERS), help="which mesh ladder")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override for every level")
+    parser.add_argument("--force", action="store_true", help="run the levels again")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    args = parser.parse_args(argv)
+    try:
+        table = run_bench(Path(args.out), args.ladder, args.set, args.force, not args.quiet)
+    except SceneError as err:
+        print(f"hygromorph bench: error: {err}", file=sys.stderr)
+        return 2
+    print(f"# {date.today()}, {machine()}")
+    print(format_table(table))
+    print(f"results: {Path(args.out) / 'results.csv'}, {Path(args.out) / 'scaling.png'}")
+    return 0 if table["converged"].all() and len(table) == len(LADDERS[args.ladder]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -31,6 +31,7 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from .outdir import prepare_output
 from .schema import QUALITY, SceneError
 from .sweep import (FolderLock, save_figure, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
                     write_manifest)
@@ -243,7 +244,7 @@ def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", override
     if ladder not in LADDERS:
         raise SceneError("--ladder", f"unknown ladder {ladder!r}", "one of " + ", ".join(LADDERS))
     points, entries = ladder_points(raw, LADDERS[ladder], overrides)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output(out)
     keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)]]
     with FolderLock(out):
         write_manifest(out, "accuracy", source or Path(""), keys, entries,

@@ -1,12 +1,15 @@
 """Command line: hygromorph run | material | show | figures | sweep | table | accuracy.
 
-Exit codes: 0 success, 1 environment or FreeFEM failure, 2 bad input (nothing launched),
-3 the solver did not converge (what it computed is in the output folder).
+Exit codes: 0 success, 1 environment or FreeFEM failure (FreeFem++ or a plugin missing, an output
+folder that cannot be written, a full disk, a FreeFEM crash), 2 bad input (nothing launched),
+3 the solver did not converge (what it computed is in the output folder), 130 / 143 stopped by
+SIGINT / SIGTERM (what was computed is kept, with "converged": false).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -14,6 +17,7 @@ from typing import Any
 
 from . import __version__
 from .freefem import FreeFemError
+from .outdir import OutputError
 from .scene import apply_overrides, load_scene_file, resolve
 from .schema import SceneError
 
@@ -82,25 +86,40 @@ class Progress:
             sys.stderr.write("\n")
 
 
+class _Stopped(BaseException):
+    """SIGINT or SIGTERM outside FreeFEM (meshing, writing results); inside it run_script handles them."""
+
+
+def _raise_stopped(signum: int, _frame: Any) -> None:
+    raise _Stopped(signal.Signals(signum).name)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from .run import OutputError, run_scene
+    from .run import OUTPUT_FILES, mark_interrupted, run_scene
 
     scene = _scene_from(args)
     out = Path(args.out) if args.out else Path("results") / scene["name"]
     progress = Progress(not args.quiet)
+    previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         summary = run_scene(scene, out, progress=progress)
-    except OutputError as err:
-        print(f"hygromorph: error: {err}", file=sys.stderr)
-        return EXIT_FAILURE
+    except _Stopped as stopped:
+        mark_interrupted(out, str(stopped))
+        summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
     finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         progress.close()
-    print(format_summary(summary))
-    print(f"results: {out}/summary.json, {out}/midline.csv, {out}/history.csv, {out}/shape.vtu; picture: {out}/shape.png")
-    if summary["converged"]:
+    if summary:
+        print(format_summary(summary))
+    written = [f"{out}/{name}" for name in OUTPUT_FILES if (out / name).exists()]
+    print("results: " + ", ".join(written))
+    if summary.get("converged"):
         return 0
-    print(f"hygromorph: error: {summary.get('error') or 'the solver did not converge'} (details in {out}/log.txt)",
-          file=sys.stderr)
+    error = summary.get("error") or "the solver did not converge"
+    print(f"hygromorph: error: {error} (details in {out}/log.txt)", file=sys.stderr)
+    if error.startswith("interrupted by SIG"):
+        return _stopped_code(error.removeprefix("interrupted by "))
     return EXIT_NOT_CONVERGED if summary.get("load_fraction") is not None else EXIT_FAILURE
 
 
@@ -227,12 +246,11 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     from .figures import FIGURES, FigureError, make_figures
-    from .run import OutputError
 
     names = getattr(args, "figure", None) or list(FIGURES)
     try:
         pngs = make_figures(names, getattr(args, "quality", None), Path(args.runs), Path(args.out), quiet=args.quiet)
-    except (OutputError, FigureError) as err:
+    except FigureError as err:
         print(f"hygromorph: error: {err}", file=sys.stderr)
         return EXIT_FAILURE
     print("figures: " + ", ".join(str(p) for p in pngs))
@@ -253,6 +271,7 @@ def cmd_material(args: argparse.Namespace) -> int:
 
 
 def _stopped_code(signal_name: str) -> int:
+    """128 + the signal's number: 130 for SIGINT, 143 for SIGTERM."""
     return 130 if signal_name == "SIGINT" else 143
 
 
@@ -415,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as err:
         print(f"hygromorph: error in scene: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FreeFemError as err:
+    except (FreeFemError, OutputError) as err:  # a broken environment: one line saying what to change
         print(f"hygromorph: error: {err}", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt:

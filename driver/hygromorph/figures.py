@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .outdir import prepare_output
 from .regression import CASES
 from .render import Panel, caption_lines, field_of, render_panels
 from .scene import apply_overrides, load_scene_file, resolve, scene_hash
@@ -144,4 +145,5 @@ def make_figures(names: list[str], quality: str | None, runs: Path, out: Path, q
         if not quiet:
             print(f"hygromorph figures: {text}", file=sys.stderr, flush=True)
 
+    prepare_output(out)
     return [make_figure(FIGURES[name], quality, runs, out, say) for name in names]

@@ -8,9 +8,11 @@ no result is ever parsed from the console.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,11 +45,17 @@ def edp_dir() -> Path:
 
 
 def freefem_executable() -> str:
-    """Path of FreeFem++ (HYGROMORPH_FREEFEM or PATH); a clear error when it is missing."""
-    exe = os.environ.get("HYGROMORPH_FREEFEM") or shutil.which("FreeFem++")
-    if not exe or not Path(exe).exists():
-        raise FreeFemError("FreeFem++ not found: run `make setup` (installs Debian's freefem++ and libfreefem++), "
-                           "or set HYGROMORPH_FREEFEM to its path")
+    """Path of FreeFem++ (HYGROMORPH_FREEFEM, else PATH); a one-line FreeFemError when it is missing."""
+    configured = os.environ.get("HYGROMORPH_FREEFEM")
+    install = "install it with `make setup` (Debian packages freefem++ libfreefem++)"
+    if configured:
+        if not Path(configured).is_file() or not os.access(configured, os.X_OK):
+            raise FreeFemError(f"HYGROMORPH_FREEFEM={configured} is not an executable file; {install} "
+                               "or set HYGROMORPH_FREEFEM=/path/to/FreeFem++ (or unset it to use PATH)")
+        return configured
+    exe = shutil.which("FreeFem++")
+    if not exe:
+        raise FreeFemError(f"FreeFem++ not found on PATH; {install} or set HYGROMORPH_FREEFEM=/path/to/FreeFem++")
     return exe
 
 
@@ -59,30 +67,103 @@ def freefem_environment() -> dict[str, str]:
     return env
 
 
+PLUGIN_LOAD = re.compile(r'^\s*load\s+"([^"]+)"', re.MULTILINE)
+INCLUDE = re.compile(r'^\s*include\s+"([^"]+)"', re.MULTILINE)
+MAIN_SCRIPTS = ("steady.edp", "transient.edp")
+
+
+def required_plugins(scripts: tuple[str, ...] = MAIN_SCRIPTS) -> list[str]:
+    """The plugins that edp/<script>s load (their `load "name"` lines, includes followed), sorted."""
+    names: set[str] = set()
+    seen: set[Path] = set()
+    todo = [edp_dir() / script for script in scripts]
+    while todo:
+        path = todo.pop()
+        if path in seen or not path.exists():
+            continue
+        seen.add(path)
+        text = path.read_text(errors="replace")
+        names.update(PLUGIN_LOAD.findall(text))
+        todo.extend(edp_dir() / name for name in INCLUDE.findall(text))
+    return sorted(names)
+
+
+def plugin_failure(log_text: str) -> str:
+    """The one-line diagnosis of a plugin FreeFEM could not load, from its console output, or ""."""
+    match = re.search(r"Load error\s*:\s*(\S+)", log_text)
+    if not match:
+        return ""
+    name = match.group(1)
+    prefixes = re.search(r"list prefix:\s*(.*?)\s*list suffix", log_text)
+    folders = [f for f in re.findall(r"'([^']*)'", prefixes.group(1)) if f not in ("", "./")] if prefixes else []
+    looked = f" (looked in {', '.join(folders)})" if folders else ""
+    return (f"FreeFEM could not load the plugin {name}{looked}; install libfreefem++ (`make setup`) or set "
+            f"FF_LOADPATH to the folder holding {name}.so (Debian: {DEFAULT_PLUGIN_DIR})")
+
+
+_CHECKED: dict[tuple[str, ...], str] = {}
+
+
+def check_freefem(scripts: tuple[str, ...] = MAIN_SCRIPTS) -> str:
+    """Checks, before anything is launched, that FreeFem++ runs and loads every plugin edp/<scripts>
+    need (a trivial script loading them, a few hundredths of a second); returns FreeFEM's version,
+    e.g. '4.9'. Raises FreeFemError with one line saying what to do. Checked once per process for a
+    given executable, FF_LOADPATH, edp folder and set of plugins."""
+    exe = freefem_executable()
+    env = freefem_environment()
+    plugins = required_plugins(scripts)
+    key = (exe, env["FF_LOADPATH"], env["FF_INCLUDEPATH"], *plugins)
+    if key in _CHECKED:
+        return _CHECKED[key]
+    with tempfile.TemporaryDirectory(prefix="hygromorph-check-") as tmp:
+        script = Path(tmp) / "check.edp"
+        script.write_text("".join(f'load "{name}"\n' for name in plugins) + 'cout << "hygromorph-check-ok" << endl;\n')
+        try:
+            proc = subprocess.run([exe, "-nw", "-ne", str(script)], cwd=tmp, env=env, capture_output=True, text=True,
+                                  errors="replace", timeout=60)
+        except OSError as err:
+            raise FreeFemError(f"cannot run {exe}: {err.strerror}; reinstall it with `make setup` or set "
+                               "HYGROMORPH_FREEFEM=/path/to/FreeFem++") from None
+        except subprocess.TimeoutExpired:
+            raise FreeFemError(f"{exe} did not finish a trivial script in 60 s; check the FreeFEM installation "
+                               "(`make setup`)") from None
+    text = proc.stdout + proc.stderr
+    if proc.returncode != 0 or "hygromorph-check-ok" not in text:
+        reason = plugin_failure(text)
+        if not reason:
+            last = next((line.strip() for line in reversed(text.splitlines()) if line.strip()), "no output")
+            reason = (f"{exe} fails on a trivial script (exit code {proc.returncode}: {last}); reinstall FreeFEM "
+                      "with `make setup` or set HYGROMORPH_FREEFEM=/path/to/FreeFem++")
+        raise FreeFemError(reason)
+    match = re.search(r"FreeFem\+\+ v(\S+)", text)
+    _CHECKED[key] = match.group(1) if match else "unknown"
+    return _CHECKED[key]
+
+
 def freefem_version() -> str:
-    """FreeFEM's version string, e.g. '4.9' (as the Debian build reports itself)."""
+    """FreeFEM's version string, e.g. '4.9' (as the Debian build reports itself), or 'unknown'."""
     try:
-        out = subprocess.run([freefem_executable()], capture_output=True, text=True, timeout=30,
-                             env=freefem_environment()).stdout
-    except (OSError, subprocess.TimeoutExpired):
+        return check_freefem()
+    except FreeFemError:
         return "unknown"
-    for word in out.split():
-        if word[:1].isdigit() and "." in word:
-            return word
-    return "unknown"
 
 
 def _diagnose(log_text: str, returncode: int) -> str:
     for line in log_text.splitlines():
         if line.startswith("hygromorph error:"):
             return line.removeprefix("hygromorph error:").strip()
-    for line in log_text.splitlines():
-        if "Load error" in line or "dlerror" in line:
-            return (f"a FreeFEM plugin failed to load ({line.strip()}); check that libfreefem++ is installed "
-                    f"(`make setup`) and that FF_LOADPATH points to its plugins ({DEFAULT_PLUGIN_DIR})")
+    plugin = plugin_failure(log_text)
+    if plugin:
+        return plugin
     for line in log_text.splitlines():
         if "Error opening file" in line or "lex: Error input opening file" in line:
             return f"FreeFEM could not open a script or include ({line.strip()}); is {edp_dir()} complete?"
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = f"signal {-returncode}"
+        return f"FreeFEM crashed (killed by {name}{'; out of memory?' if name == 'SIGKILL' else ''})"
     if returncode == 8:
         return "a FreeFEM assertion failed (see log.txt)"
     for line in reversed(log_text.splitlines()):

@@ -37,6 +37,7 @@ from matplotlib.colors import Colormap, ListedColormap, Normalize  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
+from .outdir import writing  # noqa: E402
 from .shapes import midline_frame, shape_measures  # noqa: E402
 
 TOP_LAYER = 1
@@ -376,13 +377,15 @@ def _temporary_beside(path: Path) -> Path:
 
 def save_atomic(fig: Any, path: Path, **kwargs: Any) -> Path:
     """Saves a figure through a temporary file renamed into place, and closes it."""
-    tmp = _temporary_beside(path)
     try:
-        fig.savefig(tmp, **kwargs)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with writing(path):
+            tmp = _temporary_beside(path)
+            try:
+                fig.savefig(tmp, **kwargs)
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
     finally:
         plt.close(fig)
     return path

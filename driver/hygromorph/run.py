@@ -14,10 +14,8 @@ half-written result, and an interrupted or failed run leaves what it computed wi
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -26,15 +24,15 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .freefem import FreeFemError, freefem_version, run_script
+from .freefem import FreeFemError, check_freefem, run_script
 from .mesh import BoxMesh, write_box_mesh
+from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # noqa: F401 (re-exported)
 from .schema import SceneError
 from .scene import freefem_arguments, scene_hash, to_toml
 from .shapes import midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
 TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
-MIN_FREE_BYTES = 50 * 2**20
 
 UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
@@ -43,44 +41,21 @@ UNITS = {
 }
 
 
-class OutputError(RuntimeError):
-    """The output folder cannot take the results; the message says what to change."""
+# What a run folder may hold, in the order `hygromorph run` lists them
+OUTPUT_FILES = ("summary.json", "history.csv", "midline.csv", "newton.csv", "shape.vtu", "shape.png", "series.pvd",
+                "morph.gif", "log.txt")
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Writes `text` to `path` through a temporary file in the same folder."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def mark_interrupted(out: Path, signal_name: str) -> None:
+    """Records a run stopped outside FreeFEM: its placeholder summary says "interrupted by SIG..."."""
+    path = out / "summary.json"
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def copy_atomic(src: Path, dst: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def prepare_output(out: Path) -> None:
-    """Creates `out` and checks that it can take a run (writable, some free space)."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"cannot create the output folder {out}: {err.strerror}; choose another --out") from None
-    if not os.access(out, os.W_OK):
-        raise OutputError(f"the output folder {out} is read-only; choose another --out or fix its permissions")
-    free = shutil.disk_usage(out).free
-    if free < MIN_FREE_BYTES:
-        raise OutputError(f"only {free / 2**20:.0f} MiB free on the disk of {out}; free some space or choose another --out")
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if summary.get("error") == "running":
+        summary["error"] = f"interrupted by {signal_name}"
+        write_atomic(path, json.dumps(summary, indent=2) + "\n")
 
 
 def read_result(path: Path) -> dict[str, float]:
@@ -213,15 +188,29 @@ def write_series(raw: Path, out: Path, scene: dict[str, Any]) -> pd.DataFrame:
     return frames
 
 
+def script_for(scene: dict[str, Any], mode: str | None = None) -> str:
+    """The edp/ script that solves a resolved scene (mode: its transient mode, found when None)."""
+    if mode is None:
+        mode = transient_mode(scene)[0] if scene["load"]["kind"] == "transient" else "steady"
+    return (TRANSIENT_SCRIPTS if mode == "coupled" else SCRIPTS)[scene["mesh"]["order"]]
+
+
 def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] | None = None,
               render: bool = True) -> dict[str, Any]:
-    """Runs a resolved scene into folder `out`; returns the summary (also in summary.json)."""
+    """Runs a resolved scene into folder `out`; returns the summary (also in summary.json).
+
+    FreeFEM (executable and plugins) and the output folder are checked before anything is
+    written: FreeFemError or OutputError, each one line saying what to change.
+    """
+    transient = scene["load"]["kind"] == "transient"
+    mode, why = transient_mode(scene) if transient else ("steady", "")
+    script = script_for(scene, mode)
+    version = check_freefem((script,))
     prepare_output(out)
     raw = out / "raw"
     if raw.exists():
         shutil.rmtree(raw)
     raw.mkdir()
-    version = freefem_version()
     run_hash = scene_hash(scene, __version__)
     write_atomic(out / "scene.toml", to_toml(scene))
     started = {"scene": scene["name"], "hash": run_hash, "converged": False, "error": "running",
@@ -230,8 +219,6 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
 
     t0 = time.monotonic()
     mesh_path = write_box_mesh(base_mesh(scene), raw / "mesh.msh")
-    transient = scene["load"]["kind"] == "transient"
-    mode, why = transient_mode(scene) if transient else ("steady", "")
     if why and progress:
         progress(f"hm-info {why}")
     solved = quasi_static_scene(scene) if mode == "quasi-static" else scene
@@ -241,56 +228,63 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         args += ["-hm_output_step_lines", "1"]
     error = ""
     try:
-        script = (TRANSIENT_SCRIPTS if mode == "coupled" else SCRIPTS)[scene["mesh"]["order"]]
         ff = run_script(script, args, raw, out / "log.txt", progress)
         returncode, error = ff.returncode, ff.error_line
     except FreeFemError as err:
         returncode, error = -1, str(err)
     wall = time.monotonic() - t0
 
-    result = read_result(raw / "result.csv")
-    measures: dict[str, Any] = {}
-    mid_frame = None
-    if (raw / "lines.csv").exists() and result:
-        frame = midline_frame(pd.read_csv(raw / "lines.csv"))
-        measures = shape_measures(frame)
-        write_atomic(out / "midline.csv", frame.to_csv(index=False))
-        row = frame.iloc[len(frame) // 2]
-        mid_frame = np.array([[row[f"{d}_{a}"] for a in "xyz"] for d in ("d1", "d2", "d3")])
-    for name in ("newton.csv", "shape.vtu"):
-        if (raw / name).exists():
-            copy_atomic(raw / name, out / name)
-    if (raw / "history.csv").exists():
-        history = pd.read_csv(raw / "history.csv")
-        if mode == "quasi-static":
-            history = quasi_static_history(history, scene)
-        if (raw / "lines").is_dir():
-            history = with_step_measures(history, raw / "lines")
-        write_atomic(out / "history.csv", history.to_csv(index=False))
-    if transient and (raw / "frames.csv").exists():
-        write_series(raw, out, scene)
-    if returncode not in (0, 3) and not error:
-        error = f"FreeFEM exited with code {returncode}"
-    summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
-                                                  "wall_s": wall, "freefem_version": version})
-    if transient:
-        summary["transient_mode"] = mode
-        summary["transient_mode_reason"] = why
-    if render and (out / "shape.vtu").exists() and result:
+    try:
+        result = read_result(raw / "result.csv")
+        measures: dict[str, Any] = {}
+        mid_frame = None
+        if (raw / "lines.csv").exists() and result:
+            frame = midline_frame(pd.read_csv(raw / "lines.csv"))
+            measures = shape_measures(frame)
+            write_atomic(out / "midline.csv", frame.to_csv(index=False))
+            row = frame.iloc[len(frame) // 2]
+            mid_frame = np.array([[row[f"{d}_{a}"] for a in "xyz"] for d in ("d1", "d2", "d3")])
+        for name in ("newton.csv", "shape.vtu"):
+            if (raw / name).exists():
+                copy_atomic(raw / name, out / name)
+        if (raw / "history.csv").exists():
+            history = pd.read_csv(raw / "history.csv")
+            if mode == "quasi-static":
+                history = quasi_static_history(history, scene)
+            if (raw / "lines").is_dir():
+                history = with_step_measures(history, raw / "lines")
+            write_atomic(out / "history.csv", history.to_csv(index=False))
+        if transient and (raw / "frames.csv").exists():
+            write_series(raw, out, scene)
+        if returncode not in (0, 3) and not error:
+            error = f"FreeFEM exited with code {returncode}"
+        summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
+                                                      "wall_s": wall, "freefem_version": version})
+        if transient:
+            summary["transient_mode"] = mode
+            summary["transient_mode_reason"] = why
+        if render and (out / "shape.vtu").exists() and result:
+            try:
+                from .render import render_shape
+                render_shape(out / "shape.vtu", out / "shape.png", scene, summary, mid_frame)
+            except Exception as err:  # a picture must never cost the results
+                summary.setdefault("warnings", []).append(f"shape.png not written: {err}")
+                print(f"hygromorph: warning: shape.png not written: {err}", file=sys.stderr)
+        if render and (out / "series.pvd").exists():
+            try:
+                from .render import render_animation
+                frames = pd.read_csv(out / "series.csv")
+                render_animation([(out / "series" / f, t, mu) for f, t, mu in zip(frames["file"], frames["t"], frames["mu_ext"])
+                                  if (out / "series" / f).exists()], out / "morph.gif", title=scene["name"])
+            except Exception as err:  # a picture must never cost the results
+                summary.setdefault("warnings", []).append(f"morph.gif not written: {err}")
+                print(f"hygromorph: warning: morph.gif not written: {err}", file=sys.stderr)
+        write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    except OutputError as err:  # a full disk: record the failure if a small file still fits, keep the rest
+        failed = {**started, "error": str(err)}
         try:
-            from .render import render_shape
-            render_shape(out / "shape.vtu", out / "shape.png", scene, summary, mid_frame)
-        except Exception as err:  # a picture must never cost the results
-            summary.setdefault("warnings", []).append(f"shape.png not written: {err}")
-            print(f"hygromorph: warning: shape.png not written: {err}", file=sys.stderr)
-    if render and (out / "series.pvd").exists():
-        try:
-            from .render import render_animation
-            frames = pd.read_csv(out / "series.csv")
-            render_animation([(out / "series" / f, t, mu) for f, t, mu in zip(frames["file"], frames["t"], frames["mu_ext"])
-                              if (out / "series" / f).exists()], out / "morph.gif", title=scene["name"])
-        except Exception as err:  # a picture must never cost the results
-            summary.setdefault("warnings", []).append(f"morph.gif not written: {err}")
-            print(f"hygromorph: warning: morph.gif not written: {err}", file=sys.stderr)
-    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+            write_atomic(out / "summary.json", json.dumps(failed, indent=2) + "\n")
+        except OutputError:
+            pass
+        raise
     return summary

@@ -251,22 +251,30 @@ def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: 
     signal.signal(signal.SIGINT, _stop_point)
     from .run import run_scene, write_atomic
 
+    from .outdir import OutputError
+
     out = Path(folder)
     try:
-        run_scene(scene, out, render=render)
-    except _Stopped as stopped:
-        if point_state(out, point_hash) not in ("converged", "failed"):
+        try:
+            run_scene(scene, out, render=render)
+        except _Stopped as stopped:
+            if point_state(out, point_hash) not in ("converged", "failed"):
+                out.mkdir(parents=True, exist_ok=True)
+                point = Point({}, scene, point_hash)
+                write_atomic(out / "summary.json",
+                             json.dumps(_failed_summary(point, f"interrupted by {stopped}"), indent=2) + "\n")
+            return
+        except OutputError:  # a full disk: run_scene recorded it if a small file still fitted
+            return
+        except Exception as err:  # recorded as the point's failure; the other points go on
             out.mkdir(parents=True, exist_ok=True)
             point = Point({}, scene, point_hash)
             write_atomic(out / "summary.json",
-                         json.dumps(_failed_summary(point, f"interrupted by {stopped}"), indent=2) + "\n")
+                         json.dumps(_failed_summary(point, f"{type(err).__name__}: {err}"), indent=2) + "\n")
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
+        write_atomic(out / "point.json", json.dumps({"hash": point_hash, "peak_rss_bytes": peak}, indent=2) + "\n")
+    except OutputError:  # the parent finds the point without a summary and reports the full disk
         return
-    except Exception as err:  # recorded as the point's failure; the other points go on
-        out.mkdir(parents=True, exist_ok=True)
-        point = Point({}, scene, point_hash)
-        write_atomic(out / "summary.json", json.dumps(_failed_summary(point, f"{type(err).__name__}: {err}"), indent=2) + "\n")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
-    write_atomic(out / "point.json", json.dumps({"hash": point_hash, "peak_rss_bytes": peak}, indent=2) + "\n")
 
 
 @dataclass
@@ -357,6 +365,10 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
         outcome.states[h] = state
         if state == "pending":
             todo.append(point)
+    if todo:  # FreeFEM and the plugins of the points' scripts, checked once before any point is launched
+        from .freefem import check_freefem
+        from .run import script_for
+        check_freefem(tuple(sorted({script_for(p.scene) for p in todo})))
     jobs = max(1, jobs or os.cpu_count() or 1)
     progress = progress or ProgressLine(len(unique), enabled=False)
     context = multiprocessing.get_context("fork")
@@ -475,14 +487,14 @@ def build_table(out: Path, keys: list[str], entries: list[dict[str, Any]]) -> pd
 
 
 def write_csv(table: pd.DataFrame, path: Path) -> None:
-    from .run import write_atomic
+    from .outdir import write_atomic
 
     write_atomic(path, table.to_csv(index=False))
 
 
 def write_manifest(out: Path, kind: str, source: Path, keys: list[str], entries: list[dict[str, Any]],
                    extra: dict[str, Any] | None = None) -> None:
-    from .run import write_atomic
+    from .outdir import write_atomic
 
     manifest = {"kind": kind, "source": str(source), "keys": keys, "hygromorph_version": __version__,
                 "points": entries, **(extra or {})}
@@ -549,8 +561,10 @@ def save_figure(fig: Any, path: Path) -> None:
 def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = False, quality: str | None = None,
               overrides: Iterable[str] = (), render: bool = True, progress: bool = True) -> tuple[Outcome, pd.DataFrame]:
     """Plans (and checks) every point, runs the pending ones, writes sweep.json, table.csv, table.png."""
+    from .outdir import prepare_output
+
     points = plan_sweep(sweep, overrides, quality)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output(out)
     entries = [{"folder": p.folder, "values": p.values} for p in points]
     with FolderLock(out):
         write_manifest(out, "sweep", sweep.source, sweep.keys, entries,

@@ -50,8 +50,8 @@ def freefem_executable() -> str:
     install = "install it with `make setup` (Debian packages freefem++ libfreefem++)"
     if configured:
         if not Path(configured).is_file() or not os.access(configured, os.X_OK):
-            raise FreeFemError(f"HYGROMORPH_FREEFEM={configured} is not an executable file; {install} "
-                               "or set HYGROMORPH_FREEFEM=/path/to/FreeFem++ (or unset it to use PATH)")
+            raise FreeFemError(f"FreeFem++ not found at HYGROMORPH_FREEFEM={configured} (no such executable file); "
+                               f"{install} or set HYGROMORPH_FREEFEM=/path/to/FreeFem++ (or unset it to use PATH)")
         return configured
     exe = shutil.which("FreeFem++")
     if not exe:

@@ -117,7 +117,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if summary.get("converged"):
         return 0
     error = summary.get("error") or "the solver did not converge"
-    print(f"hygromorph: error: {error} (details in {out}/log.txt)", file=sys.stderr)
+    details = f" (details in {out}/log.txt)" if (out / "log.txt").exists() else ""
+    print(f"hygromorph: error: {error}{details}", file=sys.stderr)
     if error.startswith("interrupted by SIG"):
         return _stopped_code(error.removeprefix("interrupted by "))
     return EXIT_NOT_CONVERGED if summary.get("load_fraction") is not None else EXIT_FAILURE

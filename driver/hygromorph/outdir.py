@@ -18,6 +18,9 @@ from typing import Iterator
 
 MIN_FREE_BYTES = 50 * 2**20
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+FILE_MODE = 0o666 & ~_UMASK  # what open() would give; mkstemp's temporary files are 0600
 
 
 class OutputError(RuntimeError):
@@ -64,6 +67,7 @@ def write_atomic(path: Path, text: str) -> None:
     with writing(path):
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         try:
+            os.fchmod(fd, FILE_MODE)
             with os.fdopen(fd, "w") as f:
                 f.write(text)
             os.replace(tmp, path)
@@ -76,8 +80,9 @@ def copy_atomic(src: Path, dst: Path) -> None:
     """Copies `src` to `dst` through a temporary file in the folder of `dst`."""
     with writing(dst):
         fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
-        os.close(fd)
         try:
+            os.fchmod(fd, FILE_MODE)
+            os.close(fd)
             shutil.copyfile(src, tmp)
             os.replace(tmp, dst)
         except BaseException:

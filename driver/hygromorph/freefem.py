@@ -97,6 +97,9 @@ def plugin_failure(log_text: str) -> str:
     prefixes = re.search(r"list prefix:\s*(.*?)\s*list suffix", log_text)
     folders = [f for f in re.findall(r"'([^']*)'", prefixes.group(1)) if f not in ("", "./")] if prefixes else []
     looked = f" (looked in {', '.join(folders)})" if folders else ""
+    dlerror = re.search(r"dlerror\s*:\s*(.+)", log_text)
+    if dlerror and not dlerror.group(1).startswith(f"{name}.so:"):  # found, but a library it needs is not
+        looked += f" ({dlerror.group(1).strip()})"
     return (f"FreeFEM could not load the plugin {name}{looked}; install libfreefem++ (`make setup`) or set "
             f"FF_LOADPATH to the folder holding {name}.so (Debian: {DEFAULT_PLUGIN_DIR})")
 

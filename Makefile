@@ -64,5 +64,12 @@ accuracy: setup
 bench: setup
 	$(VENV)/bin/python -m hygromorph.bench --out bench $(if $(LADDER),--ladder $(LADDER))
 
+# The hard cases of cases/hard/ at draft and standard quality into results/hard/hard.csv; fails when
+# one does not converge or moves between the two levels by more than its stated tolerance. make check
+# runs the cheapest of them (tests/test_hard.py). Hours on 2 cores; resumable (rerun it).
+.PHONY: hard
+hard: setup
+	$(VENV)/bin/python -m hygromorph.hard --out results/hard --levels draft,standard
+
 clean:
 	rm -rf results .pytest_cache

@@ -1,9 +1,8 @@
 """Benchmark: where a steady solve spends its time, on mesh ladders of the paper's scenes.
 
 `make bench` (python -m hygromorph.bench --out bench) runs, one at a time so that wall times are
-not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and a nested P2 run
-(load path on a coarse mesh, full-load Newton on the base mesh split refine^3 times) for memory at
-several hundred thousand dofs. Every level is a sweep point (sweep.py): its own folder named by
+not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and P2 runs for memory at
+several hundred thousand dofs (a gentle bend of Fig. 3(a)'s strip, one load step). Every level is a sweep point (sweep.py): its own folder named by
 the hash of its resolved scene, resumable, never computed twice; rerun the command to go on.
 
 Writes bench/results.csv, one row per level, measured at the level the answer is computed on
@@ -47,7 +46,8 @@ CASES = REPO / "cases"
 
 @dataclass(frozen=True)
 class Level:
-    """One benchmark run: a scene on one mesh (elements along, across, per layer; refine)."""
+    """One benchmark run: a scene on one mesh (elements along, across, per layer; refine), with
+    scene overrides (KEY=VALUE) when the level measures something other than the scene itself."""
 
     scene: str
     order: int
@@ -55,11 +55,16 @@ class Level:
     width: int
     layers: int
     refine: int = 1
+    overrides: tuple[str, ...] = ()
 
     @property
     def mesh(self) -> str:
         text = f"{self.length}x{self.width}x({self.layers}+{self.layers})"
         return text + (f" split {self.refine}" if self.refine > 1 else "")
+
+    @property
+    def label(self) -> str:
+        return self.scene + ("" if not self.overrides else " [" + ", ".join(self.overrides) + "]")
 
     def settings(self) -> dict[str, Any]:
         return {"mesh.quality": "custom", "mesh.order": self.order, "mesh.elements_length": self.length,
@@ -67,17 +72,19 @@ class Level:
                 "mesh.elements_bottom": self.layers, "mesh.refine": self.refine}
 
 
+# Memory at several hundred thousand dofs: Fig. 3(a)'s strip with a 40 times smaller target
+# stretch (lambda_par = 1.001, a gentle bend), solved in one load step, so that the run is a few
+# Newton iterations on 446k P2 dofs (250 x 16 x (2 + 2)) rather than a load path.
+GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1.0")
 # Smallest first within each scene, so that an interrupted benchmark has the cheap levels.
 LADDER: tuple[Level, ...] = (
-    Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2),
-    Level("fig3a", 2, 40, 4, 1), Level("fig3a", 2, 80, 4, 1), Level("fig3a", 2, 80, 8, 2),
-    Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 80, 4, 1),
-    Level("fig5a", 3, 20, 2, 1), Level("fig5a", 2, 40, 4, 1),
-    # memory: the load path on 11k P2 dofs, the full-load Newton on the mesh split 3^3 times
-    Level("fig3a", 2, 40, 4, 1, refine=3),
-    Level("fig3a", 3, 80, 4, 2),
+    Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2), Level("fig3a", 2, 40, 4, 1),
+    Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 40, 4, 1),
+    Level("fig5a", 3, 20, 2, 1),
+    Level("fig3a", 2, 125, 8, 2, overrides=GENTLE), Level("fig3a", 2, 250, 16, 2, overrides=GENTLE),
 )
-QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1), Level("fig3a", 2, 10, 2, 1, refine=2))
+QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
+                            Level("fig3a", 2, 40, 4, 1, overrides=GENTLE))
 LADDERS = {"paper": LADDER, "quick": QUICK}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
@@ -90,7 +97,7 @@ def bench_points(levels: tuple[Level, ...], overrides: list[str]) -> list[tuple[
     pairs = []
     for level in levels:
         raw = load_scene_file(CASES / f"{level.scene}.toml")
-        (point,) = plan(raw, [level.settings()], overrides, level.scene)
+        (point,) = plan(raw, [level.settings()], [*level.overrides, *overrides], level.scene)
         pairs.append((level, point))
     return pairs
 
@@ -120,7 +127,7 @@ def level_row(level: Level, folder: Path) -> dict[str, Any] | None:
     factorization = _per(float(t.get("factorization_cpu_s", math.nan)), assemblies)
     peak_mb = rss / 2**20 if rss else math.nan
     return {
-        "scene": level.scene, "element": f"P{level.order}", "mesh": level.mesh, "dofs": dofs,
+        "scene": level.label, "element": f"P{level.order}", "mesh": level.mesh, "dofs": dofs,
         "nnz": int(t.get("tangent_nnz", 0)), "assembly_s": assembly, "factorization_s": factorization,
         "residual_s": _per(float(t.get("residual_cpu_s", math.nan)), int(t.get("residual_evaluations", 0))),
         "assembly_over_factorization": assembly / factorization if factorization else math.nan,

@@ -352,6 +352,7 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
     FreeFEM is killed and its summary says "interrupted") and launch no more. The caller holds
     the folder's lock (FolderLock).
     """
+    out = out.resolve()  # FreeFEM runs inside each point's folder: relative paths would point elsewhere
     out.mkdir(parents=True, exist_ok=True)
     unique: dict[str, Point] = {}
     for point in points:

@@ -1,0 +1,144 @@
+"""The hard cases (cases/hard/): does every one converge, in how many steps, and how far does it
+move between two mesh levels.
+
+`make hard` (python -m hygromorph.hard --out results/hard) runs every scene of cases/hard/ at
+draft quality, and with --levels draft,standard also at the next preset; each run is a sweep
+point (sweep.py): its own folder named by the hash of its resolved scene, resumable, never
+computed twice. Writes hard.csv, one row per case and level:
+  case, quality, kind (target, steady or transient, with the transient mode), converged,
+  steps (load or time steps accepted), rejected_steps, newton_iterations, wall_s,
+  tip_ux_m, tip_uy_m, tip_uz_m, turns, warnings, error,
+  moved (|tip - tip of the finest level| / |tip of the finest level|, on the coarser levels),
+  move_tolerance (MOVE_TOLERANCE), folder. Exit code 1 when a case does not converge or moves
+  more than its tolerance.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .run import transient_mode
+from .scene import load_scene_file
+from .schema import SceneError
+from .sweep import FolderLock, Point, ProgressLine, plan, run_points, write_csv
+
+REPO = Path(__file__).resolve().parents[2]
+HARD = REPO / "cases" / "hard"
+COLUMNS = ("case", "quality", "kind", "converged", "steps", "rejected_steps", "newton_iterations", "wall_s",
+           "tip_ux_m", "tip_uy_m", "tip_uz_m", "turns", "moved", "move_tolerance", "warnings", "error", "folder")
+# How far the tip may move between two mesh levels (relative to the finer level's |tip|), stated
+# before the runs: 10 %, and 30 % for the clamp-driven barrels (fig3c's draft tip is 20 % off
+# its fine value: the clamp's stiff zone converges slowest) and the coils past 4 turns, where
+# the draft mesh has 4 elements per turn.
+MOVE_TOLERANCE: dict[str, float] = {
+    "anisotropy-strong": 0.1, "barrel-wide": 0.3, "diffusion-slow": 0.1, "drying-strong": 0.1, "narrow": 0.1,
+    "passive-soft": 0.1, "passive-stiff": 0.1, "ramp-fast": 0.1, "roll-long": 0.3, "step": 0.1,
+    "thickness-1-10": 0.1, "thickness-10-1": 0.1, "thin": 0.1, "wetting-strong": 0.1,
+}
+
+
+def hard_cases(folder: Path = HARD) -> list[Path]:
+    return sorted(folder.glob("*.toml"))
+
+
+def case_points(files: list[Path], qualities: list[str], overrides: list[str]) -> list[tuple[str, str, Point]]:
+    """(case, quality, point) for every case and level, scenes resolved and checked."""
+    triples = []
+    for path in files:
+        raw = load_scene_file(path)
+        for quality in qualities:
+            (point,) = plan(raw, [{"mesh.quality": quality}], overrides, path.stem)
+            triples.append((path.stem, quality, point))
+    return triples
+
+
+def case_row(case: str, quality: str, point: Point, folder: Path) -> dict[str, Any] | None:
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    scene = point.scene
+    kind = scene["load"]["kind"]
+    if kind == "transient":
+        kind += " " + transient_mode(scene)[0]
+    tip = summary.get("tip_displacement") or [math.nan] * 3
+    steps = summary.get("time_steps", summary.get("load_steps", 0))
+    return {
+        "case": case, "quality": quality, "kind": kind, "converged": bool(summary.get("converged")),
+        "steps": int(steps or 0), "rejected_steps": int(summary.get("rejected_steps", 0) or 0),
+        "newton_iterations": int(summary.get("newton_iterations", 0) or 0), "wall_s": summary.get("wall_s", math.nan),
+        "tip_ux_m": tip[0], "tip_uy_m": tip[1], "tip_uz_m": tip[2], "turns": summary.get("turns", math.nan),
+        "moved": math.nan, "move_tolerance": MOVE_TOLERANCE.get(case, math.nan),
+        "warnings": "; ".join(summary.get("warnings", [])), "error": summary.get("error") or "", "folder": folder.name,
+    }
+
+
+def moved(table: pd.DataFrame, qualities: list[str]) -> pd.DataFrame:
+    """Fills `moved`: each coarser level's tip distance to the finest level of the same case."""
+    tips = ["tip_ux_m", "tip_uy_m", "tip_uz_m"]
+    for case, rows in table.groupby("case"):
+        finest = rows[rows["quality"] == qualities[-1]]
+        if finest.empty or not bool(finest["converged"].iloc[0]):
+            continue
+        ref = finest[tips].to_numpy(float)[0]
+        scale = max(float((ref ** 2).sum() ** 0.5), 1e-12)
+        for index, row in rows.iterrows():
+            if row["quality"] != qualities[-1] and row["converged"]:
+                table.loc[index, "moved"] = float(((row[tips].to_numpy(float) - ref) ** 2).sum() ** 0.5) / scale
+    return table
+
+
+def run_hard(out: Path, qualities: list[str], cases: list[str] | None = None, overrides: list[str] | None = None,
+             jobs: int | None = None, force: bool = False, progress: bool = True) -> pd.DataFrame:
+    files = hard_cases()
+    if cases:
+        unknown = sorted(set(cases) - {f.stem for f in files})
+        if unknown:
+            raise SceneError("--case", f"no hard case named {', '.join(unknown)}",
+                             "one of " + ", ".join(f.stem for f in files))
+        files = [f for f in files if f.stem in cases]
+    triples = case_points(files, qualities, list(overrides or []))
+    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out):
+        line = ProgressLine(len({p.hash for *_, p in triples}), enabled=progress, label="hard cases")
+        run_points([p for *_, p in triples], out, jobs, force, render=False, progress=line)
+        rows = [row for case, q, p in triples if (row := case_row(case, q, p, out / p.folder)) is not None]
+        table = moved(pd.DataFrame(rows, columns=list(COLUMNS)), qualities)
+        write_csv(table, out / "hard.csv")
+    return table
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hygromorph.hard", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="results/hard", help="output folder (point folders, hard.csv)")
+    parser.add_argument("--levels", default="draft", help="comma-separated quality presets, coarsest first")
+    parser.add_argument("--case", action="append", default=None, help="run only this case (repeatable)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override for every case")
+    parser.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
+    parser.add_argument("--force", action="store_true", help="run the cases again")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    args = parser.parse_args(argv)
+    qualities = [q.strip() for q in args.levels.split(",") if q.strip()]
+    try:
+        table = run_hard(Path(args.out), qualities, args.case, args.set, args.jobs, args.force, not args.quiet)
+    except SceneError as err:
+        print(f"hygromorph hard: error: {err}", file=sys.stderr)
+        return 2
+    with pd.option_context("display.width", 200, "display.max_colwidth", 60):
+        print(table.drop(columns=["warnings"]).to_string(index=False))
+    print(f"table: {Path(args.out) / 'hard.csv'}")
+    too_far = table[table["moved"] > table["move_tolerance"]]
+    for _, row in too_far.iterrows():
+        print(f"hygromorph hard: {row['case']} ({row['quality']}) moved {row['moved']:.3g} between mesh levels, "
+              f"more than its tolerance {row['move_tolerance']}", file=sys.stderr)
+    return 0 if table["converged"].all() and too_far.empty else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -10,7 +10,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from . import __version__
 from .freefem import FreeFemError
@@ -261,24 +261,42 @@ def _check_jobs(jobs: int | None) -> None:
         raise SceneError("--jobs", f"{jobs} is not a number of processes", "give 1 or more")
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SweepError, load_sweep, run_sweep
+def _report_outcome(run: Callable[[], tuple[Any, Any]], done: Callable[[Any, Any], str], stopped: str) -> int:
+    """The common end of `sweep` and `accuracy`: runs `run()`, prints `done(outcome, table)`, and
+    turns the outcome into the exit code (a busy folder or an unreachable cluster, a signal, failed points)."""
+    from .sweep import ClusterError, SweepError
 
-    _check_jobs(args.jobs)
-    sweep = load_sweep(Path(args.sweep))
-    out = Path(args.out)
     try:
-        outcome, table = run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality,
-                                   overrides=args.set, render=not args.no_pictures, progress=not args.quiet)
+        outcome, table = run()
+    except ClusterError as err:
+        print(f"hygromorph: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except SweepError as err:
         print(f"hygromorph: error: {err}", file=sys.stderr)
         return EXIT_FAILURE
-    print(f"sweep {sweep.name}: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
-          f"table: {out}/table.csv ({len(table)} rows), plot: {out}/table.png")
+    print(done(outcome, table))
     if outcome.stopped_by:
-        print(f"hygromorph: sweep stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
+        print(f"hygromorph: {stopped} by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
         return _stopped_code(outcome.stopped_by)
     return EXIT_NOT_CONVERGED if outcome.failed else 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_sweep, run_sweep
+
+    _check_jobs(args.jobs)
+    if args.dask and args.jobs is not None:
+        raise SceneError("--jobs", "cannot be combined with --dask",
+                         "on a cluster each worker thread runs one point: set the threads with `dask worker --nthreads`")
+    sweep = load_sweep(Path(args.sweep))
+    out = Path(args.out)
+    return _report_outcome(
+        lambda: run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality, overrides=args.set,
+                          render=not args.no_pictures, progress=not args.quiet, dask=args.dask),
+        lambda outcome, table: (f"sweep {sweep.name}: {outcome.converged} converged, {outcome.failed} failed, "
+                                f"{outcome.pending} not run; table: {out}/table.csv ({len(table)} rows), "
+                                f"plot: {out}/table.png"),
+        "sweep stopped")
 
 
 def cmd_table(args: argparse.Namespace) -> int:
@@ -298,23 +316,16 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 def cmd_accuracy(args: argparse.Namespace) -> int:
     from .accuracy import run_accuracy
-    from .sweep import SweepError
 
     _check_jobs(args.jobs)
     raw = load_scene_file(Path(args.scene))
     out = Path(args.out)
-    try:
-        outcome, table = run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs,
-                                      force=args.force, progress=not args.quiet, source=Path(args.scene))
-    except SweepError as err:
-        print(f"hygromorph: error: {err}", file=sys.stderr)
-        return EXIT_FAILURE
-    print(f"accuracy: {outcome.converged} converged, {outcome.failed} failed, {outcome.pending} not run; "
-          f"{out}/accuracy.csv, {out}/accuracy.png")
-    if outcome.stopped_by:
-        print(f"hygromorph: stopped by {outcome.stopped_by}; rerun the same command to resume", file=sys.stderr)
-        return _stopped_code(outcome.stopped_by)
-    return EXIT_NOT_CONVERGED if outcome.failed else 0
+    return _report_outcome(
+        lambda: run_accuracy(raw, out, ladder=args.ladder, overrides=args.set, jobs=args.jobs, force=args.force,
+                             progress=not args.quiet, source=Path(args.scene)),
+        lambda outcome, _table: (f"accuracy: {outcome.converged} converged, {outcome.failed} failed, "
+                                 f"{outcome.pending} not run; {out}/accuracy.csv, {out}/accuracy.png"),
+        "stopped")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -376,8 +387,14 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=HelpFormatter)
     p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
     p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
-    p.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
-    p.add_argument("--force", action="store_true", help="run again the points that failed (converged points never rerun)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="FreeFEM processes at once on this machine (default: one per core; not with --dask)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run the points on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://HOST:8786), one "
+                   "per worker thread; the workers need FreeFEM, hygromorph and the output folder (a shared file system)")
+    p.add_argument("--force", action="store_true",
+                   help="recompute every point, finished ones too (each one's previous results stay until its new "
+                   "ones replace them; an interrupted rerun keeps them)")
     p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
                    help="mesh quality of every point (overrides the sweep file's quality)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
@@ -399,7 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ladder of discretisations: paper (hours), smoke (minutes), coarse (short test strips)")
     p.add_argument("--jobs", type=int, default=1,
                    help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
-    p.add_argument("--force", action="store_true", help="run again the levels that failed")
+    p.add_argument("--force", action="store_true",
+                   help="recompute every level, finished ones too (each one's previous results stay until its new "
+                   "ones replace them; an interrupted rerun keeps them)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                    help="override a scene value (not mesh.*: the ladder sets those) (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress line")

@@ -18,14 +18,20 @@ anything is launched.
 Output folder DIR:
   sweep.json    the sweep: source, varied keys, one entry per point (folder, values)
   <hash>/       one folder per point, named by scene_hash(resolved scene, hygromorph version),
-                holding a run folder (run.py) and point.json (peak memory of the FreeFEM child)
+                holding a run folder (run.py) and point.json (peak memory of the FreeFEM child, the
+                host and, on a Dask cluster, the worker that ran it)
   table.csv     one row per finished point (converged or failed), SI units in column names
   table.png     curvature, twist and pitch against the first varied key
 
-A point whose summary.json carries its hash and says converged is never recomputed; one that
-failed with a recorded error is kept too unless `force`; one interrupted or never finished is
-run again. Points run in separate processes, one FreeFEM each; SIGINT or SIGTERM stops them
-all (their summaries say "interrupted") and the table is written for what is finished.
+A point whose summary.json carries its hash and is finished (converged, or failed with a
+recorded error) is not recomputed unless `force`; one interrupted or never finished is run
+again. A forced rerun of a finished point runs in the staging folder .<hash>.rerun/, which
+replaces <hash>/ only once it has finished: until then the previous results stay readable, and
+an interrupted rerun leaves them as they were. Points run in separate processes, one FreeFEM
+each, on this machine (`jobs` at once) or on a Dask cluster (`dask`, a scheduler address: each
+task starts the same point process on its worker, which writes into the shared output folder);
+SIGINT or SIGTERM stops them all (their summaries say "interrupted"; points still queued on the
+cluster are cancelled) and the table is written for what is finished.
 """
 from __future__ import annotations
 
@@ -37,7 +43,9 @@ import math
 import multiprocessing
 import os
 import resource
+import shutil
 import signal
+import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -62,7 +70,7 @@ NOT_OUTPUTS = {"scene", "hash", "units", "converged", "error", "warnings", "free
 # Always present, in this order, after the varied keys (further outputs follow them)
 CORE_COLUMNS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
                 "width_curvature_per_m", "helix_radius_m", "helix_pitch_m", "turns", "self_overlap")
-TAIL_COLUMNS = ("dofs", "newton_iterations", "load_steps", "wall_s", "peak_rss_bytes", "converged", "error",
+TAIL_COLUMNS = ("dofs", "newton_iterations", "load_steps", "wall_s", "peak_rss_bytes", "host", "converged", "error",
                 "warnings", "folder")
 
 
@@ -243,19 +251,70 @@ def _stop_point(signum: int, _frame: Any) -> None:
     raise _Stopped(signal.Signals(signum).name)
 
 
-def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: bool) -> None:
-    """Body of a point's process: one run, then point.json with the FreeFEM child's peak memory.
+def staging_folder(folder: Path) -> Path:
+    """Where a forced rerun of a finished point runs until it replaces the point's folder."""
+    return folder.parent / f".{folder.name}.rerun"
+
+
+def _retired_folder(folder: Path) -> Path:
+    return folder.parent / f".{folder.name}.old"
+
+
+def recover_point(folder: Path) -> None:
+    """Tidies what a forced rerun can leave behind when it is killed: an unfinished staging folder
+    (dropped; the point's own folder was never touched) or, killed between the two renames of the
+    swap, the previous results set aside (put back)."""
+    retired = _retired_folder(folder)
+    if retired.exists():
+        if folder.exists():
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            os.replace(retired, folder)
+    staging = staging_folder(folder)
+    if staging.exists():
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _swap_in(staging: Path, folder: Path) -> None:
+    """Replaces `folder` by `staging`; SIGINT and SIGTERM wait until it is done (recover_point
+    repairs a kill between the two renames)."""
+    retired = _retired_folder(folder)
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        shutil.rmtree(retired, ignore_errors=True)
+        if folder.exists():
+            os.replace(folder, retired)
+        os.replace(staging, folder)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    shutil.rmtree(retired, ignore_errors=True)
+
+
+def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: bool, replace: bool = False,
+                   worker: str = "") -> None:
+    """Body of a point's process, wherever it runs (a local process or one a Dask worker starts):
+    one run, then point.json with the FreeFEM child's peak memory and where it ran.
+
     A signal during FreeFEM is handled by freefem.run_script (the run records "interrupted");
-    one outside it is recorded here, unless the run had already finished its summary."""
+    one outside it is recorded here, unless the run had already finished its summary. With
+    `replace` (a forced rerun of a finished point) the run goes to a staging folder that replaces
+    the point's folder only once it has finished: until then, and for good if it is interrupted,
+    the previous results stay as they were.
+    """
     signal.signal(signal.SIGTERM, _stop_point)
     signal.signal(signal.SIGINT, _stop_point)
     from .run import run_scene, write_atomic
 
-    out = Path(folder)
+    final = Path(folder)
+    out = staging_folder(final) if replace else final
+    if replace:
+        shutil.rmtree(out, ignore_errors=True)
     try:
         run_scene(scene, out, render=render)
     except _Stopped as stopped:
-        if point_state(out, point_hash) not in ("converged", "failed"):
+        if replace:
+            shutil.rmtree(out, ignore_errors=True)
+        elif point_state(out, point_hash) not in ("converged", "failed"):
             out.mkdir(parents=True, exist_ok=True)
             point = Point({}, scene, point_hash)
             write_atomic(out / "summary.json",
@@ -266,7 +325,18 @@ def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: 
         point = Point({}, scene, point_hash)
         write_atomic(out / "summary.json", json.dumps(_failed_summary(point, f"{type(err).__name__}: {err}"), indent=2) + "\n")
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # kB on Linux
-    write_atomic(out / "point.json", json.dumps({"hash": point_hash, "peak_rss_bytes": peak}, indent=2) + "\n")
+    write_atomic(out / "point.json", json.dumps({"hash": point_hash, "peak_rss_bytes": peak, "host": socket.gethostname(),
+                                                 "worker": worker}, indent=2) + "\n")
+    if replace:
+        if point_state(out, point_hash) == "pending":  # stopped inside FreeFEM: keep the previous results
+            shutil.rmtree(out, ignore_errors=True)
+        else:
+            _swap_in(out, final)
+
+
+def point_main() -> None:
+    """Entry of a point's process started by a Dask worker: the arguments of _point_process as JSON on stdin."""
+    _point_process(**json.loads(sys.stdin.read()))
 
 
 @dataclass
@@ -283,6 +353,10 @@ class Outcome:
 
 class SweepError(RuntimeError):
     """The sweep cannot run (its folder is busy); the message says what to do."""
+
+
+class ClusterError(SweepError):
+    """--dask names no Dask scheduler that answers; nothing was launched."""
 
 
 class FolderLock:
@@ -336,33 +410,279 @@ class ProgressLine:
             sys.stderr.write("\n")
 
 
-def run_points(points: list[Point], out: Path, jobs: int | None = None, force: bool = False, render: bool = True,
-               progress: ProgressLine | None = None) -> Outcome:
-    """Runs the pending points of `points` in folders out/<hash>, `jobs` processes at once.
+# ---------------------------------------------------------------- where points run
+#
+# A runner starts points (each in a process of its own that calls _point_process) and reports
+# those that ended; run_points does the rest (what to run, states, summaries of dead points,
+# signals, progress) the same way for both.
 
-    Points with the same hash run once. SIGINT or SIGTERM stop the running points (each one's
-    FreeFEM is killed and its summary says "interrupted") and launch no more. The caller holds
-    the folder's lock (FolderLock).
+
+class LocalRunner:
+    """Points in forked processes on this machine, `jobs` at once."""
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = max(1, jobs or os.cpu_count() or 1)
+        self.context = multiprocessing.get_context("fork")
+        self.running: dict[Any, tuple[Point, Any]] = {}
+
+    def has_room(self) -> bool:
+        return len(self.running) < self.jobs
+
+    def busy(self) -> int:
+        """Points started and not yet ended."""
+        return len(self.running)
+
+    def running_count(self) -> int:
+        return len(self.running)
+
+    def start(self, point: Point, folder: Path, render: bool, replace: bool) -> None:
+        process = self.context.Process(target=_point_process, name=f"hygromorph-point-{point.hash}",
+                                       args=(point.scene, str(folder), point.hash, render, replace))
+        process.start()
+        self.running[process.sentinel] = (point, process)
+
+    def wait(self, timeout: float) -> list[tuple[Point, str]]:
+        """The points whose process ended within `timeout` s, each with how it ended ("" when it exited cleanly)."""
+        ended = []
+        for sentinel in wait_for(list(self.running), timeout=timeout):
+            point, process = self.running.pop(sentinel)
+            process.join()
+            ended.append((point, f"the point's process died (exit code {process.exitcode}); see log.txt"
+                           if process.exitcode else ""))
+        return ended
+
+    def stop(self) -> None:
+        """SIGTERM to every running point (each records "interrupted")."""
+        for _, process in self.running.values():
+            if process.exitcode is None:
+                process.terminate()
+
+    def kill(self) -> list[tuple[Point, str]]:
+        """Stopped points that did not exit in time."""
+        ended = []
+        for point, process in self.running.values():
+            process.kill()
+            process.join()
+            ended.append((point, f"the point's process was killed (exit code {process.exitcode})"))
+        self.running.clear()
+        return ended
+
+    def close(self) -> None:
+        for _, process in self.running.values():  # only after an unexpected error in run_points
+            process.kill()
+            process.join()
+        self.running.clear()
+
+
+def _dask_point(scene: dict[str, Any], folder: str, point_hash: str, render: bool, replace: bool,
+                stop_event: str) -> int | None:
+    """A Dask task: runs one point in a new process on the worker's machine (point_main, i.e. the
+    _point_process of local sweeps: its own signals, peak memory and FreeFEM), SIGTERM to it when
+    the driver sets `stop_event`. Returns its exit code, None if the sweep was stopped before it began."""
+    import subprocess
+
+    from distributed import Event, get_worker
+
+    stop = Event(stop_event)
+    if stop.is_set():
+        return None
+    args = {"scene": scene, "folder": folder, "point_hash": point_hash, "render": render, "replace": replace,
+            "worker": get_worker().address}
+    process = subprocess.Popen([sys.executable, "-c", "from hygromorph.sweep import point_main; point_main()"],
+                               stdin=subprocess.PIPE, text=True)
+    assert process.stdin is not None
+    process.stdin.write(json.dumps(args))
+    process.stdin.close()
+    stopping_since = 0.0
+    while True:
+        try:
+            return process.wait(timeout=1.0)
+        except subprocess.TimeoutExpired:
+            pass
+        if not stopping_since:
+            try:
+                stopped = stop.is_set()
+            except Exception:  # the scheduler is unreachable for a moment: go on
+                stopped = False
+            if stopped:
+                process.terminate()
+                stopping_since = time.monotonic()
+        elif time.monotonic() - stopping_since > STOP_GRACE_S:
+            process.kill()
+
+
+DASK_CONNECT_TIMEOUT_S = 5.0
+
+
+def connect_dask(address: str, timeout: float = DASK_CONNECT_TIMEOUT_S) -> Any:
+    """A distributed.Client of the scheduler at `address`; ClusterError if none answers within `timeout` s."""
+    import asyncio
+    import logging
+
+    try:
+        from distributed import Client
+        from distributed.comm import parse_address
+        from distributed.comm.addressing import parse_host_port
+        from distributed.core import rpc
+        from distributed.security import Security
+    except ImportError as err:
+        raise ClusterError(f"--dask needs the Python package distributed ({err}); `make setup` installs it") from None
+
+    async def identity() -> dict[str, Any]:
+        async with rpc(address, timeout=timeout,
+                       connection_args=Security().get_connection_args("client")) as scheduler:
+            return await scheduler.identity()
+
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)
+    try:
+        scheme, location = parse_address(address)
+        if scheme == "tcp":  # a refused connection fails at once here rather than after `timeout`
+            socket.create_connection(parse_host_port(location), timeout=timeout).close()
+        # a scheduler's handshake first: a Client that fails to connect lingers for seconds more
+        reply = asyncio.run(asyncio.wait_for(identity(), timeout))
+        if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+            raise ValueError(f"{address} is not a scheduler")
+        return Client(address, timeout=timeout, set_as_default=False)
+    except Exception as err:
+        reason = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+        raise ClusterError(f"--dask {address}: no Dask scheduler answered within {timeout:g} s ({reason[:120]}); "
+                           "start one with `dask scheduler` and give the address it prints, e.g. tcp://HOST:8786") from None
+    finally:
+        quiet.setLevel(level)
+
+
+class DaskRunner:
+    """Points as tasks of a Dask cluster (one FreeFEM per worker thread), all submitted at once:
+    the scheduler places them, and adaptive clusters see how much there is to do."""
+
+    def __init__(self, client: Any) -> None:
+        import uuid
+
+        from distributed import Event
+
+        self.client = client
+        self.token = uuid.uuid4().hex[:12]
+        self.stop_event = Event(f"hygromorph-stop-{self.token}", client=client)
+        self.futures: dict[Any, Point] = {}
+        self.cancelled: list[tuple[Point, str]] = []
+
+    def has_room(self) -> bool:
+        return True
+
+    def busy(self) -> int:
+        return len(self.futures) + len(self.cancelled)
+
+    def running_count(self) -> int:
+        """At most one point per worker thread runs; the others wait on the scheduler."""
+        try:
+            threads = sum(self.client.nthreads().values())
+        except Exception:
+            threads = len(self.futures)
+        return min(len(self.futures), threads)
+
+    def start(self, point: Point, folder: Path, render: bool, replace: bool) -> None:
+        future = self.client.submit(_dask_point, point.scene, str(folder), point.hash, render, replace,
+                                    self.stop_event.name, key=f"hygromorph-point-{point.hash[:16]}-{self.token}",
+                                    pure=False)
+        self.futures[future] = point
+
+    def wait(self, timeout: float) -> list[tuple[Point, str]]:
+        from distributed import wait
+
+        ended, self.cancelled = self.cancelled, []
+        if self.futures and not ended:
+            try:
+                with self.client.as_current():
+                    wait(list(self.futures), timeout=timeout, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                pass
+        for future in [f for f in self.futures if f.done()]:
+            point = self.futures.pop(future)
+            if future.status == "finished":
+                code = future.result()
+                ended.append((point, f"the point's process on the Dask worker exited with code {code}; see log.txt"
+                              if code else ""))
+            else:
+                ended.append((point, f"its Dask task failed: {future.exception()!r}" if future.status == "error"
+                              else "its Dask task was cancelled"))
+        return ended
+
+    def stop(self) -> None:
+        """The running points get SIGTERM (from their task); those still queued are cancelled."""
+        self.stop_event.set()
+
+        def not_started(keys: list[str], dask_scheduler: Any = None) -> list[str]:
+            return [k for k in keys if (ts := dask_scheduler.tasks.get(k)) is None or ts.state != "processing"]
+
+        try:
+            queued = set(self.client.run_on_scheduler(not_started, [f.key for f in self.futures]))
+        except Exception:
+            queued = set()
+        cancel = [f for f in self.futures if f.key in queued]
+        self.client.cancel(cancel)
+        self.cancelled.extend((self.futures.pop(f), "its Dask task was cancelled") for f in cancel)
+
+    def kill(self) -> list[tuple[Point, str]]:
+        """Stopped points that did not end in time: their tasks are cancelled (each task kills its
+        process STOP_GRACE_S after the stop)."""
+        ended = self.wait(timeout=0)
+        self.client.cancel(list(self.futures))
+        ended.extend((point, "its Dask task was cancelled") for point in self.futures.values())
+        self.futures.clear()
+        return ended
+
+    def close(self) -> None:
+        if self.client is None:
+            return
+        try:
+            if self.futures:  # only after an unexpected error in run_points
+                self.stop_event.set()
+                self.client.cancel(list(self.futures))
+            self.client.close()
+        except Exception:
+            pass
+        self.futures.clear()
+        self.client = None
+
+
+def open_runner(jobs: int | None = None, dask: str | None = None) -> LocalRunner | DaskRunner:
+    """Where the points run, chosen here only: a Dask cluster (`dask`, a scheduler address) or
+    `jobs` local processes. Connects at once: a scheduler that does not answer is a ClusterError."""
+    if dask:
+        return DaskRunner(connect_dask(dask))
+    return LocalRunner(jobs)
+
+
+def run_points(points: list[Point], out: Path, jobs: int | None = None, force: bool = False, render: bool = True,
+               progress: ProgressLine | None = None, runner: LocalRunner | DaskRunner | None = None) -> Outcome:
+    """Runs the pending points of `points` in folders out/<hash>, on `runner` (open_runner;
+    default: `jobs` local processes at once), which is closed at the end.
+
+    Points with the same hash run once. With `force` the finished points run again too, each in a
+    staging folder that replaces its folder when it has finished. SIGINT or SIGTERM stop the
+    running points (each one's FreeFEM is killed and its summary says "interrupted"; a forced rerun
+    leaves the previous results) and launch no more. The caller holds the folder's lock (FolderLock).
     """
+    from .run import write_atomic
+
+    runner = runner if runner is not None else open_runner(jobs)
     out.mkdir(parents=True, exist_ok=True)
     unique: dict[str, Point] = {}
     for point in points:
         unique.setdefault(point.hash, point)
     outcome = Outcome()
-    todo: list[Point] = []
+    todo: list[tuple[Point, bool]] = []
     for h, point in unique.items():
+        recover_point(out / point.folder)
         state = point_state(out / point.folder, h)
-        if state == "failed" and force:
-            state = "pending"
-        outcome.states[h] = state
-        if state == "pending":
-            todo.append(point)
-    jobs = max(1, jobs or os.cpu_count() or 1)
+        if state == "pending" or force:
+            todo.append((point, state != "pending"))
+        outcome.states[h] = "pending" if force else state  # a forced point counts as done once it is redone
     progress = progress or ProgressLine(len(unique), enabled=False)
-    context = multiprocessing.get_context("fork")
-    running: dict[Any, tuple[Point, Any]] = {}
     owner = os.getpid()
-    stop: dict[str, Any] = {"name": "", "at": 0.0}
+    stop: dict[str, Any] = {"name": "", "at": 0.0, "sent": False}
 
     def on_signal(signum: int, _frame: Any) -> None:
         if os.getpid() != owner:
@@ -370,9 +690,6 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
         if not stop["name"]:
             stop["at"] = time.monotonic()
         stop["name"] = signal.Signals(signum).name
-        for _, process in running.values():
-            if process.exitcode is None:
-                process.terminate()
 
     def count(state: str) -> int:
         return sum(1 for s in outcome.states.values() if s == state)
@@ -381,39 +698,37 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
     try:
         queue = list(todo)
         progress(count("converged"), count("failed"), 0, 0)
-        while (queue and not stop["name"]) or running:
-            while queue and len(running) < jobs and not stop["name"]:
-                point = queue.pop(0)
-                process = context.Process(target=_point_process, name=f"hygromorph-point-{point.hash}",
-                                          args=(point.scene, str(out / point.folder), point.hash, render))
-                process.start()
-                running[process.sentinel] = (point, process)
-                if stop["name"]:  # a signal arrived while it started
-                    process.terminate()
-            ready = wait_for(list(running), timeout=1.0)
-            if stop["name"] and not ready and time.monotonic() - stop["at"] > STOP_GRACE_S:
-                for _, process in running.values():  # stopped points that do not exit in time
-                    process.kill()
-                ready = list(running)
-            for sentinel in ready:
-                point, process = running.pop(sentinel)
-                process.join()
-                state = point_state(out / point.folder, point.hash)
+        while (queue and not stop["name"]) or runner.busy():
+            while queue and runner.has_room() and not stop["name"]:
+                point, replace = queue.pop(0)
+                runner.start(point, out / point.folder, render, replace)
+            if stop["name"] and not stop["sent"]:  # the signal handler only notes the signal
+                stop["sent"] = True
+                runner.stop()
+            ended = runner.wait(timeout=1.0)
+            if stop["sent"] and not ended and time.monotonic() - stop["at"] > STOP_GRACE_S:
+                ended = runner.kill()
+            for point, how in ended:  # how: "" or how its process ended badly
+                folder = out / point.folder
+                state = point_state(folder, point.hash)
                 if state == "pending" and not stop["name"]:  # the process died without a summary
-                    from .run import write_atomic
-                    write_atomic(out / point.folder / "summary.json", json.dumps(_failed_summary(
-                        point, f"the point's process died (exit code {process.exitcode}); see log.txt"), indent=2) + "\n")
+                    how = how or "the point's process ended without a summary; see log.txt"
+                    folder.mkdir(parents=True, exist_ok=True)
+                    write_atomic(folder / "summary.json", json.dumps(_failed_summary(point, how), indent=2) + "\n")
                     state = "failed"
+                recover_point(folder)  # a forced rerun that died leaves the previous results
                 outcome.states[point.hash] = state
                 outcome.ran += state != "pending"
-                progress(count("converged"), count("failed"), len(running), outcome.ran)
+            if ended:
+                progress(count("converged"), count("failed"), runner.running_count(), outcome.ran)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        for _, process in running.values():  # only after an unexpected error in this loop
-            process.kill()
-            process.join()
+        runner.close()
         progress.close()
+    for h, point in unique.items():  # forced points that were not redone have their previous results
+        if outcome.states[h] == "pending":
+            outcome.states[h] = point_state(out / point.folder, h)
     outcome.converged, outcome.failed, outcome.pending = count("converged"), count("failed"), count("pending")
     outcome.stopped_by = stop["name"]
     return outcome
@@ -453,9 +768,11 @@ def point_row(values: dict[str, Any], out: Path, point_hash: str) -> dict[str, A
     row: dict[str, Any] = dict(values)
     row.update(summary_columns(summary))
     try:
-        row["peak_rss_bytes"] = json.loads((folder / "point.json").read_text()).get("peak_rss_bytes")
+        point = json.loads((folder / "point.json").read_text())
     except (OSError, ValueError):
-        row["peak_rss_bytes"] = None
+        point = {}
+    row["peak_rss_bytes"] = point.get("peak_rss_bytes")
+    row["host"] = point.get("host")
     row["converged"] = bool(summary.get("converged"))
     row["error"] = summary.get("error") or ("" if summary.get("converged") else "not converged")
     row["warnings"] = "; ".join(summary.get("warnings", []))
@@ -547,15 +864,21 @@ def save_figure(fig: Any, path: Path) -> None:
 
 
 def run_sweep(sweep: Sweep, out: Path, jobs: int | None = None, force: bool = False, quality: str | None = None,
-              overrides: Iterable[str] = (), render: bool = True, progress: bool = True) -> tuple[Outcome, pd.DataFrame]:
-    """Plans (and checks) every point, runs the pending ones, writes sweep.json, table.csv, table.png."""
+              overrides: Iterable[str] = (), render: bool = True, progress: bool = True,
+              dask: str | None = None) -> tuple[Outcome, pd.DataFrame]:
+    """Plans (and checks) every point, runs the pending ones (on the Dask cluster at the scheduler
+    address `dask`, else in `jobs` local processes), writes sweep.json, table.csv, table.png."""
     points = plan_sweep(sweep, overrides, quality)
-    out.mkdir(parents=True, exist_ok=True)
-    entries = [{"folder": p.folder, "values": p.values} for p in points]
-    with FolderLock(out):
-        write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
-                       {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
-        line = ProgressLine(len({p.hash for p in points}), enabled=progress)
-        outcome = run_points(points, out, jobs, force, render, line)
-        return outcome, rebuild_table(out)
+    runner = open_runner(jobs, dask)  # before anything is written: an unreachable scheduler launches nothing
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        entries = [{"folder": p.folder, "values": p.values} for p in points]
+        with FolderLock(out):
+            write_manifest(out, "sweep", sweep.source, sweep.keys, entries,
+                           {"base": str(sweep.base), "quality": quality or sweep.quality, "overrides": list(overrides)})
+            line = ProgressLine(len({p.hash for p in points}), enabled=progress)
+            outcome = run_points(points, out, force=force, render=render, progress=line, runner=runner)
+            return outcome, rebuild_table(out)
+    finally:
+        runner.close()
 

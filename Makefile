@@ -29,7 +29,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q -e .
-	$(VENV)/bin/python -c "import gmsh, meshio, numpy, pandas, matplotlib, pytest"
+	$(VENV)/bin/python -c "import gmsh, meshio, numpy, pandas, matplotlib, pytest, distributed"
 	touch $@
 
 # Solves the default scene, the paper's Fig. 3(b).

@@ -18,7 +18,7 @@ import pytest
 
 from conftest import REPO
 from hygromorph.schema import SceneError
-from hygromorph.sweep import FolderLock, expand, expand_range
+from hygromorph.sweep import FolderLock, expand, expand_range, recover_point, staging_folder
 
 BASE = """
 name = "bend"
@@ -178,16 +178,40 @@ def test_failed_point_is_recorded_with_its_error_and_the_others_complete(swept):
     assert "2 failed" in proc.stdout
 
 
-def test_rerun_recomputes_nothing_and_force_reruns_only_failed_points(swept):
+def test_rerun_recomputes_nothing_and_force_recomputes_every_point(swept):
     sweep, out, _ = swept
     before = summary_mtimes(out)
+    walls = {p.parent.name: json.loads(p.read_text())["wall_s"] for p in out.glob("*/summary.json")}
     proc = hygromorph("sweep", str(sweep), "--out", str(out), "--jobs", "2", "--no-pictures")
     assert proc.returncode == 3 and summary_mtimes(out) == before
+    assert "sweep: 2 done, 2 failed, 0 remaining" in proc.stderr  # reused at once
     table = pd.read_csv(out / "table.csv")
-    failed = set(table.loc[~table["converged"], "folder"])
     proc = hygromorph("sweep", str(sweep), "--out", str(out), "--jobs", "2", "--no-pictures", "--force")
+    assert proc.returncode == 3, proc.stderr
+    assert "sweep: 0 done, 0 failed, 4 remaining" in proc.stderr
     after = summary_mtimes(out)
-    assert {f for f in after if after[f] != before[f]} == failed
+    assert after.keys() == before.keys() and all(after[f] != before[f] for f in before)  # converged ones too
+    assert all(json.loads((out / f / "summary.json").read_text())["wall_s"] != walls[f] for f in before)
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [".lock"]  # no staging left
+    again = pd.read_csv(out / "table.csv")
+    assert list(again["folder"]) == list(table["folder"]) and list(again["converged"]) == list(table["converged"])
+    assert again["curvature_k1_per_m"].tolist() == table["curvature_k1_per_m"].tolist()
+
+
+def test_a_forced_rerun_killed_mid_swap_is_repaired_to_one_complete_folder(tmp_path):
+    """The swap renames <hash> to .<hash>.old, then .<hash>.rerun to <hash>: a kill between the two
+    leaves the previous results set aside, which the next sweep puts back."""
+    folder = tmp_path / "abc"
+    retired, staging = tmp_path / ".abc.old", staging_folder(folder)
+    retired.mkdir()
+    (retired / "summary.json").write_text("previous")
+    staging.mkdir()
+    (staging / "summary.json").write_text("half")
+    recover_point(folder)
+    assert (folder / "summary.json").read_text() == "previous" and not retired.exists() and not staging.exists()
+    retired.mkdir()  # killed after the second rename: the new results stay, the old ones go
+    recover_point(folder)
+    assert (folder / "summary.json").read_text() == "previous" and not retired.exists()
 
 
 def test_table_command_rebuilds_an_identical_table(swept):
@@ -242,3 +266,19 @@ def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     table = pd.read_csv(out / "table.csv")
     assert len(table) == 3 and table["converged"].all()
     assert {f: (out / f / "summary.json").stat().st_mtime_ns for f in finished} == finished
+
+    # SIGTERM during a forced rerun: every point stays complete (previous or new results, never half)
+    complete = {p.parent.name: p.read_text() for p in out.glob("*/summary.json")}
+    forced = subprocess.Popen([*cmd, "--force"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and forced.poll() is None and not _our_freefem_processes(str(out)):
+        time.sleep(0.05)
+    assert forced.poll() is None, "the forced rerun was not caught running a point"
+    forced.send_signal(signal.SIGTERM)
+    _, stderr = forced.communicate(timeout=60)
+    assert forced.returncode == 128 + signal.SIGTERM, stderr
+    summaries = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/summary.json")}
+    assert summaries.keys() == complete.keys() and all(s["converged"] for s in summaries.values())
+    assert any((out / f / "summary.json").read_text() == text for f, text in complete.items())  # not all redone
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [".lock"]
+    assert len(pd.read_csv(out / "table.csv")) == 3

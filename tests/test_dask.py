@@ -2,8 +2,9 @@
 
 The same tiny points as tests/test_sweep.py (10 mm x 1 mm bend on a 4 x 2 x (1 + 1) P2 mesh,
 one to two seconds each): the table of a --dask sweep equals that of a --jobs 2 sweep, every
-point says which worker ran it, an unreachable scheduler is refused at once, and SIGTERM to the
-driver stops the running points and cancels the queued ones, keeping the finished ones.
+point says which worker ran it, reruns reuse the points and --force recomputes them, an
+unreachable scheduler is refused at once, and SIGTERM to the driver stops the running points
+and cancels the queued ones, keeping the finished ones.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import pandas as pd
 import pytest
 
 from conftest import REPO
-from test_sweep import _our_freefem_processes, hygromorph, write_sweep
+from test_sweep import _our_freefem_processes, hygromorph, summary_mtimes, write_sweep
 
 # two points converge, the third cannot reach the full load in 2 steps and is recorded as failed
 SWEEP = """
@@ -59,6 +60,20 @@ def test_dask_sweep_runs_on_the_workers_and_gives_the_table_of_a_local_sweep(clu
     pd.testing.assert_frame_equal(tables[0].drop(columns=VARYING), tables[1].drop(columns=VARYING))
     failed = tables[0][tables[0]["converged"] == False]  # noqa: E712
     assert len(failed) == 1 and "max_steps" in failed["error"].iloc[0]
+
+    # the same caching rules as local sweeps: a rerun reuses every point, --force recomputes them all
+    before = summary_mtimes(tmp_path / "dask")
+    again = hygromorph("sweep", str(sweep), "--out", str(tmp_path / "dask"), "--dask", cluster.scheduler_address,
+                       "--no-pictures")
+    assert again.returncode == 3 and summary_mtimes(tmp_path / "dask") == before
+    forced = hygromorph("sweep", str(sweep), "--out", str(tmp_path / "dask"), "--dask", cluster.scheduler_address,
+                        "--no-pictures", "--force")
+    assert forced.returncode == 3, forced.stderr
+    after = summary_mtimes(tmp_path / "dask")
+    assert after.keys() == before.keys() and all(after[f] != before[f] for f in before)
+    assert sorted(p.name for p in (tmp_path / "dask").iterdir() if p.name.startswith(".")) == [".lock"]
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "dask" / "table.csv", keep_default_na=False).drop(columns=VARYING),
+                                  tables[1].drop(columns=VARYING))
 
 
 def test_unreachable_scheduler_or_jobs_with_dask_is_exit_2_and_launches_nothing(tmp_path):

@@ -269,7 +269,10 @@ def recover_point(folder: Path) -> None:
         if folder.exists():
             shutil.rmtree(retired, ignore_errors=True)
         else:
-            os.replace(retired, folder)
+            try:
+                os.replace(retired, folder)
+            except FileNotFoundError:  # a stale view of a shared file system: nothing to put back
+                pass
     staging = staging_folder(folder)
     if staging.exists():
         shutil.rmtree(staging, ignore_errors=True)
@@ -417,6 +420,9 @@ class ProgressLine:
 # signals, progress) the same way for both.
 
 
+Ended = tuple[Point, str, str]  # a point whose process ended, how it ended ("": cleanly), its state ("": unknown)
+
+
 class LocalRunner:
     """Points in forked processes on this machine, `jobs` at once."""
 
@@ -441,14 +447,15 @@ class LocalRunner:
         process.start()
         self.running[process.sentinel] = (point, process)
 
-    def wait(self, timeout: float) -> list[tuple[Point, str]]:
-        """The points whose process ended within `timeout` s, each with how it ended ("" when it exited cleanly)."""
+    def wait(self, timeout: float) -> list[Ended]:
+        """The points whose process ended within `timeout` s, each with how it ended ("" when it exited
+        cleanly) and its state as the process left it ("": to be read from its folder)."""
         ended = []
         for sentinel in wait_for(list(self.running), timeout=timeout):
             point, process = self.running.pop(sentinel)
             process.join()
             ended.append((point, f"the point's process died (exit code {process.exitcode}); see log.txt"
-                           if process.exitcode else ""))
+                           if process.exitcode else "", ""))
         return ended
 
     def stop(self) -> None:
@@ -457,13 +464,13 @@ class LocalRunner:
             if process.exitcode is None:
                 process.terminate()
 
-    def kill(self) -> list[tuple[Point, str]]:
+    def kill(self) -> list[Ended]:
         """Stopped points that did not exit in time."""
         ended = []
         for point, process in self.running.values():
             process.kill()
             process.join()
-            ended.append((point, f"the point's process was killed (exit code {process.exitcode})"))
+            ended.append((point, f"the point's process was killed (exit code {process.exitcode})", ""))
         self.running.clear()
         return ended
 
@@ -475,17 +482,19 @@ class LocalRunner:
 
 
 def _dask_point(scene: dict[str, Any], folder: str, point_hash: str, render: bool, replace: bool,
-                stop_event: str) -> int | None:
+                stop_event: str) -> tuple[int | None, str]:
     """A Dask task: runs one point in a new process on the worker's machine (point_main, i.e. the
     _point_process of local sweeps: its own signals, peak memory and FreeFEM), SIGTERM to it when
-    the driver sets `stop_event`. Returns its exit code, None if the sweep was stopped before it began."""
+    the driver sets `stop_event`. Returns its exit code (None if the sweep was stopped before it
+    began) and the point's state as this worker sees its folder (the driver's view of a shared file
+    system may lag behind for a moment)."""
     import subprocess
 
     from distributed import Event, get_worker
 
     stop = Event(stop_event)
     if stop.is_set():
-        return None
+        return None, "pending"
     args = {"scene": scene, "folder": folder, "point_hash": point_hash, "render": render, "replace": replace,
             "worker": get_worker().address}
     process = subprocess.Popen([sys.executable, "-c", "from hygromorph.sweep import point_main; point_main()"],
@@ -496,7 +505,8 @@ def _dask_point(scene: dict[str, Any], folder: str, point_hash: str, render: boo
     stopping_since = 0.0
     while True:
         try:
-            return process.wait(timeout=1.0)
+            code = process.wait(timeout=1.0)
+            return code, point_state(Path(folder), point_hash)
         except subprocess.TimeoutExpired:
             pass
         if not stopping_since:
@@ -566,7 +576,7 @@ class DaskRunner:
         self.token = uuid.uuid4().hex[:12]
         self.stop_event = Event(f"hygromorph-stop-{self.token}", client=client)
         self.futures: dict[Any, Point] = {}
-        self.cancelled: list[tuple[Point, str]] = []
+        self.cancelled: list[Ended] = []
 
     def has_room(self) -> bool:
         return True
@@ -588,7 +598,7 @@ class DaskRunner:
                                     pure=False)
         self.futures[future] = point
 
-    def wait(self, timeout: float) -> list[tuple[Point, str]]:
+    def wait(self, timeout: float) -> list[Ended]:
         from distributed import wait
 
         ended, self.cancelled = self.cancelled, []
@@ -601,12 +611,12 @@ class DaskRunner:
         for future in [f for f in self.futures if f.done()]:
             point = self.futures.pop(future)
             if future.status == "finished":
-                code = future.result()
-                ended.append((point, f"the point's process on the Dask worker exited with code {code}; see log.txt"
-                              if code else ""))
+                code, state = future.result()
+                ended.append((point, f"the point's process on the Dask worker exited with code {code} (see log.txt "
+                              "and the worker's log)" if code else "", state))
             else:
                 ended.append((point, f"its Dask task failed: {future.exception()!r}" if future.status == "error"
-                              else "its Dask task was cancelled"))
+                              else "its Dask task was cancelled", ""))
         return ended
 
     def stop(self) -> None:
@@ -622,14 +632,14 @@ class DaskRunner:
             queued = set()
         cancel = [f for f in self.futures if f.key in queued]
         self.client.cancel(cancel)
-        self.cancelled.extend((self.futures.pop(f), "its Dask task was cancelled") for f in cancel)
+        self.cancelled.extend((self.futures.pop(f), "its Dask task was cancelled", "") for f in cancel)
 
-    def kill(self) -> list[tuple[Point, str]]:
+    def kill(self) -> list[Ended]:
         """Stopped points that did not end in time: their tasks are cancelled (each task kills its
         process STOP_GRACE_S after the stop)."""
         ended = self.wait(timeout=0)
         self.client.cancel(list(self.futures))
-        ended.extend((point, "its Dask task was cancelled") for point in self.futures.values())
+        ended.extend((point, "its Dask task was cancelled", "") for point in self.futures.values())
         self.futures.clear()
         return ended
 
@@ -708,15 +718,16 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
             ended = runner.wait(timeout=1.0)
             if stop["sent"] and not ended and time.monotonic() - stop["at"] > STOP_GRACE_S:
                 ended = runner.kill()
-            for point, how in ended:  # how: "" or how its process ended badly
+            for point, how, state in ended:
                 folder = out / point.folder
-                state = point_state(folder, point.hash)
+                state = state or point_state(folder, point.hash)
                 if state == "pending" and not stop["name"]:  # the process died without a summary
                     how = how or "the point's process ended without a summary; see log.txt"
                     folder.mkdir(parents=True, exist_ok=True)
                     write_atomic(folder / "summary.json", json.dumps(_failed_summary(point, how), indent=2) + "\n")
                     state = "failed"
-                recover_point(folder)  # a forced rerun that died leaves the previous results
+                if how:
+                    recover_point(folder)  # a forced rerun that died: drop its staging folder
                 outcome.states[point.hash] = state
                 outcome.ran += state != "pending"
             if ended:

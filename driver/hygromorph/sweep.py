@@ -334,7 +334,10 @@ def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: 
         if point_state(out, point_hash) == "pending":  # stopped inside FreeFEM: keep the previous results
             shutil.rmtree(out, ignore_errors=True)
         else:
-            _swap_in(out, final)
+            try:
+                _swap_in(out, final)
+            except _Stopped:  # held off during the swap, delivered after it: the new results are in place
+                pass
 
 
 def point_main() -> None:

@@ -83,8 +83,13 @@ def prepare_output(out: Path) -> None:
         raise OutputError(f"only {free / 2**20:.0f} MiB free on the disk of {out}; free some space or choose another --out")
 
 
+def written(path: Path) -> bool:
+    """A file FreeFEM has written something into (one it opened and was stopped before writing to is empty)."""
+    return path.exists() and path.stat().st_size > 0
+
+
 def read_result(path: Path) -> dict[str, float]:
-    if not path.exists():
+    if not written(path):
         return {}
     table = pd.read_csv(path)
     return {str(k): float(v) for k, v in zip(table["name"], table["value"])}
@@ -251,7 +256,7 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     result = read_result(raw / "result.csv")
     measures: dict[str, Any] = {}
     mid_frame = None
-    if (raw / "lines.csv").exists() and result:
+    if written(raw / "lines.csv") and result:
         frame = midline_frame(pd.read_csv(raw / "lines.csv"))
         measures = shape_measures(frame)
         write_atomic(out / "midline.csv", frame.to_csv(index=False))
@@ -260,14 +265,14 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     for name in ("newton.csv", "shape.vtu"):
         if (raw / name).exists():
             copy_atomic(raw / name, out / name)
-    if (raw / "history.csv").exists():
+    if written(raw / "history.csv"):
         history = pd.read_csv(raw / "history.csv")
         if mode == "quasi-static":
             history = quasi_static_history(history, scene)
         if (raw / "lines").is_dir():
             history = with_step_measures(history, raw / "lines")
         write_atomic(out / "history.csv", history.to_csv(index=False))
-    if transient and (raw / "frames.csv").exists():
+    if transient and written(raw / "frames.csv"):
         write_series(raw, out, scene)
     if returncode not in (0, 3) and not error:
         error = f"FreeFEM exited with code {returncode}"

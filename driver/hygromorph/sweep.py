@@ -280,7 +280,7 @@ def recover_point(folder: Path) -> None:
 
 def _swap_in(staging: Path, folder: Path) -> None:
     """Replaces `folder` by `staging`; SIGINT and SIGTERM wait until it is done (recover_point
-    repairs a kill between the two renames)."""
+    repairs a SIGKILL between the two renames)."""
     retired = _retired_folder(folder)
     blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
@@ -288,9 +288,9 @@ def _swap_in(staging: Path, folder: Path) -> None:
         if folder.exists():
             os.replace(folder, retired)
         os.replace(staging, folder)
+        shutil.rmtree(retired, ignore_errors=True)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-    shutil.rmtree(retired, ignore_errors=True)
 
 
 def _point_process(scene: dict[str, Any], folder: str, point_hash: str, render: bool, replace: bool = False,

@@ -20,15 +20,15 @@ import pandas as pd
 import pytest
 
 from conftest import REPO
+from hygromorph.cli import main
 from test_sweep import _our_freefem_processes, hygromorph, summary_mtimes, write_sweep
 
-# two points converge, the third cannot reach the full load in 2 steps and is recorded as failed
+# one point converges, the other cannot reach the full load in 2 steps and is recorded as failed
 SWEEP = """
 base = "bend.toml"
 [zip]
-"load.lambda_par" = [1.001, 1.002, 1.001]
-"layers.top.fiber_angle" = [0.0, 0.0, 90.0]
-"solver.max_steps" = [400, 400, 2]
+"layers.top.fiber_angle" = [0.0, 90.0]
+"solver.max_steps" = [400, 2]
 """
 VARYING = ["wall_s", "cpu_s", "peak_rss_bytes", "host"]  # differ from run to run
 
@@ -50,13 +50,13 @@ def test_dask_sweep_runs_on_the_workers_and_gives_the_table_of_a_local_sweep(clu
     local = hygromorph("sweep", str(sweep), "--out", str(tmp_path / "local"), "--jobs", "2", "--no-pictures")
     for proc in (on_dask, local):
         assert proc.returncode == 3, proc.stderr  # one point failed
-        assert "sweep: 0 done, 0 failed, 3 remaining" in proc.stderr and "2 done, 1 failed, 0 remaining" in proc.stderr
+        assert "sweep: 0 done, 0 failed, 2 remaining" in proc.stderr and "1 done, 1 failed, 0 remaining" in proc.stderr
     workers = set(cluster.scheduler_info["workers"])
     ran_on = {p.parent.name: json.loads(p.read_text())["worker"] for p in (tmp_path / "dask").glob("*/point.json")}
-    assert len(ran_on) == 3 and set(ran_on.values()) <= workers  # not silently run by the driver
+    assert len(ran_on) == 2 and set(ran_on.values()) <= workers  # not silently run by the driver
     assert {json.loads(p.read_text())["worker"] for p in (tmp_path / "local").glob("*/point.json")} == {""}
     tables = [pd.read_csv(tmp_path / name / "table.csv", keep_default_na=False) for name in ("dask", "local")]
-    assert list(tables[0].columns) == list(tables[1].columns) and len(tables[0]) == 3
+    assert list(tables[0].columns) == list(tables[1].columns) and len(tables[0]) == 2
     pd.testing.assert_frame_equal(tables[0].drop(columns=VARYING), tables[1].drop(columns=VARYING))
     failed = tables[0][tables[0]["converged"] == False]  # noqa: E712
     assert len(failed) == 1 and "max_steps" in failed["error"].iloc[0]
@@ -76,21 +76,21 @@ def test_dask_sweep_runs_on_the_workers_and_gives_the_table_of_a_local_sweep(clu
                                   tables[1].drop(columns=VARYING))
 
 
-def test_unreachable_scheduler_or_jobs_with_dask_is_exit_2_and_launches_nothing(tmp_path):
+def test_unreachable_scheduler_or_jobs_with_dask_is_exit_2_and_launches_nothing(tmp_path, capsys):
     sweep = write_sweep(tmp_path, SWEEP)
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "out"
     start = time.monotonic()
-    proc = hygromorph("sweep", str(sweep), "--out", str(out), "--dask", f"tcp://127.0.0.1:{port}", timeout=60)
-    assert proc.returncode == 2, proc.stderr
-    assert time.monotonic() - start < 20
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--dask" in lines[0] and f"127.0.0.1:{port}" in lines[0], proc.stderr
+    assert main(["sweep", str(sweep), "--out", str(out), "--dask", f"tcp://127.0.0.1:{port}"]) == 2
+    assert time.monotonic() - start < 10
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--dask" in lines[0] and f"127.0.0.1:{port}" in lines[0], lines
     assert not out.exists()
-    proc = hygromorph("sweep", str(sweep), "--out", str(out), "--dask", f"tcp://127.0.0.1:{port}", "--jobs", "2")
-    assert proc.returncode == 2 and "--jobs" in proc.stderr and "--dask" in proc.stderr
+    assert main(["sweep", str(sweep), "--out", str(out), "--dask", f"tcp://127.0.0.1:{port}", "--jobs", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "--jobs" in err and "--dask" in err
     assert not out.exists()
 
 

@@ -77,6 +77,18 @@ def test_paraview_file_carries_displacement_and_layer_fields(small_run):
     assert abs(mesh.point_data["displacement"]).max() >= max(abs(v) for v in tip) * 0.999
 
 
+def test_the_clamp_stays_clamped_along_the_whole_load_path(small_run):
+    # Newton never corrects a fixed dof: a predictor that moved the clamp's nodes would leave
+    # them there (the co-rotational predictor did, by 0.26 um on Fig. 3(a)).
+    out, _ = small_run
+    s = json.loads((out / "summary.json").read_text())
+    assert s["load_steps"] >= 3
+    shape = meshio.read(out / "shape.vtu")
+    at_clamp = abs(shape.points[:, 0]) < 1e-12
+    assert at_clamp.sum() > 0
+    assert abs(shape.point_data["displacement"][at_clamp]).max() < 1e-20  # m; 1e-36 left by the penalty of the first step
+
+
 def test_shape_png_is_a_real_picture(small_run):
     out, _ = small_run
     data = (out / "shape.png").read_bytes()

@@ -13,6 +13,35 @@ from hygromorph.regression import STEADY_SCENES, run_scenes
 REPO = Path(__file__).resolve().parents[1]
 REFERENCES = REPO / "tests" / "references"
 
+# A 10 mm x 2 mm strip on 6 x 2 P2 elements: a few seconds, a dozen load steps.
+SMALL_SCENE = """
+name = "small"
+[geometry]
+length = 0.01
+width = 0.002
+[layers.top]
+fiber_angle = 45.0
+[mesh]
+quality = "custom"
+elements_length = 6
+elements_width = 2
+order = 2
+"""
+
+
+def freefem_processes(marker: str) -> list[int]:
+    """Pids of the FreeFem++ processes whose command line contains `marker` (e.g. an output folder)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                cmdline = (proc / "cmdline").read_bytes().decode(errors="replace")
+            except OSError:
+                continue
+            if "FreeFem++" in cmdline and marker in cmdline:
+                pids.append(int(proc.name))
+    return pids
+
 
 def run_check(script: str, args: list[str], workdir: Path) -> None:
     """Runs an edp/ script; fails the test with the end of its log if it does not exit cleanly."""

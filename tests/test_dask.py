@@ -18,9 +18,9 @@ import time
 import pandas as pd
 import pytest
 
-from conftest import REPO
+from conftest import REPO, freefem_processes
 from hygromorph.cli import main
-from test_sweep import _our_freefem_processes, hygromorph, summary_mtimes, write_sweep
+from test_sweep import hygromorph, summary_mtimes, write_sweep
 
 # one point converges, the other cannot reach the full load in 2 steps and is recorded as failed
 SWEEP = """
@@ -100,7 +100,7 @@ def test_sigterm_stops_the_running_points_and_cancels_the_queued_ones(cluster, t
            "--no-pictures", "--set", "geometry.length=0.02", "--set", "mesh.elements_length=12"]  # seconds per point
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None and not _our_freefem_processes(str(out)):
+    while time.monotonic() < deadline and proc.poll() is None and not freefem_processes(str(out)):
         time.sleep(0.05)
     assert proc.poll() is None, "the sweep was not caught running a point"
     finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/summary.json")
@@ -110,7 +110,7 @@ def test_sigterm_stops_the_running_points_and_cancels_the_queued_ones(cluster, t
     assert proc.returncode == 128 + signal.SIGTERM, stderr
     assert "rerun the same command to resume" in stderr
     time.sleep(0.5)
-    assert _our_freefem_processes(str(out)) == []  # the workers stopped their FreeFEM
+    assert freefem_processes(str(out)) == []  # the workers stopped their FreeFEM
     summaries = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/summary.json")}
     assert all(s["converged"] or s["error"] == "interrupted by SIGTERM" for s in summaries.values()), summaries
     assert len(summaries) < 5 and "not run" in stdout  # the queued points were cancelled, not run

@@ -20,25 +20,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SMALL_SCENE, freefem_processes
 from hygromorph import cli, outdir
 from hygromorph.freefem import required_plugins
 
 EXIT_ENVIRONMENT = 1
 
-SMALL = """
-name = "small"
-[geometry]
-length = 0.01
-width = 0.002
-[layers.top]
-fiber_angle = 45.0
-[mesh]
-quality = "custom"
-elements_length = 6
-elements_width = 2
-order = 2
-"""
+SMALL = SMALL_SCENE
 # about 12 load steps in 5 s after FreeFEM starts: long enough to be caught after its first step
 SLOW = SMALL.replace("length = 0.01", "length = 0.02").replace("elements_length = 6", "elements_length = 16")
 
@@ -204,17 +192,6 @@ def test_a_full_disk_names_the_file_and_keeps_what_was_written_before(tmp_path, 
 # ---------------------------------------------------------------- 5. a run stopped or crashed mid-way
 
 
-def _freefem_of(out: Path) -> list[int]:
-    pids = []
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                cmdline = (proc / "cmdline").read_bytes().decode(errors="replace")
-            except OSError:
-                continue
-            if "FreeFem++" in cmdline and str(out / "raw") in cmdline:
-                pids.append(int(proc.name))
-    return pids
 
 
 def _run_until_first_step(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
@@ -225,7 +202,7 @@ def _run_until_first_step(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
     history = out / "raw" / "history.csv"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        if history.exists() and len(history.read_text().splitlines()) >= 2 and _freefem_of(out):
+        if history.exists() and len(history.read_text().splitlines()) >= 2 and freefem_processes(str(out / "raw")):
             return proc, out
         time.sleep(0.05)
     proc.kill()
@@ -237,7 +214,7 @@ def _kept_what_was_computed(out: Path) -> dict:
     assert summary["converged"] is False
     assert len(pd.read_csv(out / "history.csv")) >= 1  # the accepted steps are kept
     assert not list(out.glob(".*.tmp"))
-    assert _freefem_of(out) == []
+    assert freefem_processes(str(out / "raw")) == []
     return summary
 
 
@@ -253,7 +230,7 @@ def test_sigterm_mid_run_keeps_the_history_and_says_interrupted(tmp_path):
 
 def test_a_freefem_crash_keeps_the_history_and_is_named(tmp_path):
     proc, out = _run_until_first_step(tmp_path)
-    for pid in _freefem_of(out):  # FreeFem++ only, not the driver
+    for pid in freefem_processes(str(out / "raw")):  # FreeFem++ only, not the driver
         os.kill(pid, signal.SIGKILL)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == EXIT_ENVIRONMENT, stderr

@@ -10,21 +10,9 @@ import meshio
 import pandas as pd
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SMALL_SCENE
 
-SMALL = """
-name = "small"
-[geometry]
-length = 0.01
-width = 0.002
-[layers.top]
-fiber_angle = 45.0
-[mesh]
-quality = "custom"
-elements_length = 6
-elements_width = 2
-order = 2
-"""
+SMALL = SMALL_SCENE
 
 
 def hygromorph(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:

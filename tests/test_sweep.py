@@ -6,7 +6,6 @@ The points are a 10 mm x 1 mm small-mismatch bend (target lambda_par = 1.001 alo
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from conftest import REPO
+from conftest import REPO, freefem_processes
 from hygromorph.schema import SceneError
 from hygromorph.sweep import FolderLock, expand, expand_range, recover_point, staging_folder
 
@@ -223,17 +222,6 @@ def test_table_command_rebuilds_an_identical_table(swept):
     assert (out / "table.csv").read_bytes() == original
 
 
-def _our_freefem_processes(marker: str) -> list[int]:
-    pids = []
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                cmdline = (proc / "cmdline").read_bytes().decode(errors="replace")
-            except OSError:
-                continue
-            if "FreeFem++" in cmdline and marker in cmdline:
-                pids.append(int(proc.name))
-    return pids
 
 
 def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
@@ -248,7 +236,7 @@ def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     while time.monotonic() < deadline and proc.poll() is None:
         finished = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/summary.json")
                     if json.loads(p.read_text()).get("converged")}
-        if finished and _our_freefem_processes(str(out)):
+        if finished and freefem_processes(str(out)):
             break
         time.sleep(0.05)
     assert proc.poll() is None and len(finished) == 1, "the sweep was not caught running its second point"
@@ -256,7 +244,7 @@ def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, stderr
     assert "rerun the same command to resume" in stderr
-    assert _our_freefem_processes(str(out)) == []  # the running point's FreeFEM was killed with it
+    assert freefem_processes(str(out)) == []  # the running point's FreeFEM was killed with it
     summaries = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/summary.json")}
     assert sorted(s["error"] or "" for s in summaries.values()) == ["", "interrupted by SIGTERM"]
     assert len(pd.read_csv(out / "table.csv")) == 1  # the table of what is done
@@ -271,7 +259,7 @@ def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     complete = {p.parent.name: p.read_text() for p in out.glob("*/summary.json")}
     forced = subprocess.Popen([*cmd, "--force"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and forced.poll() is None and not _our_freefem_processes(str(out)):
+    while time.monotonic() < deadline and forced.poll() is None and not freefem_processes(str(out)):
         time.sleep(0.05)
     assert forced.poll() is None, "the forced rerun was not caught running a point"
     forced.send_signal(signal.SIGTERM)

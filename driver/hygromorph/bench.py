@@ -1,9 +1,10 @@
 """Benchmark: where a steady solve spends its time, on mesh ladders of the paper's scenes.
 
 `make bench` (python -m hygromorph.bench --out bench) runs, one at a time so that wall times are
-not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and P2 runs for memory at
-several hundred thousand dofs (a gentle bend of Fig. 3(a)'s strip, one load step). Every level is a sweep point (sweep.py): its own folder named by
-the hash of its resolved scene, resumable, never computed twice; rerun the command to go on.
+not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and P2 runs for
+memory at several hundred thousand dofs (a gentle bend of Fig. 3(a)'s strip, one load step).
+Every level is a sweep point (sweep.py): its own folder named by the hash of its resolved scene,
+resumable, never computed twice; rerun the command to go on.
 
 Writes bench/results.csv, one row per level, measured at the level the answer is computed on
 (the final mesh of a nested run):
@@ -56,6 +57,7 @@ class Level:
     layers: int
     refine: int = 1
     overrides: tuple[str, ...] = ()
+    tag: str = ""      # names what the overrides change, in the table
 
     @property
     def mesh(self) -> str:
@@ -64,7 +66,7 @@ class Level:
 
     @property
     def label(self) -> str:
-        return self.scene + ("" if not self.overrides else " [" + ", ".join(self.overrides) + "]")
+        return self.scene + (f" {self.tag}" if self.tag else "")
 
     def settings(self) -> dict[str, Any]:
         return {"mesh.quality": "custom", "mesh.order": self.order, "mesh.elements_length": self.length,
@@ -81,10 +83,10 @@ LADDER: tuple[Level, ...] = (
     Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2), Level("fig3a", 2, 40, 4, 1),
     Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 40, 4, 1),
     Level("fig5a", 3, 20, 2, 1),
-    Level("fig3a", 2, 125, 8, 2, overrides=GENTLE), Level("fig3a", 2, 250, 16, 2, overrides=GENTLE),
+    Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"), Level("fig3a", 2, 250, 16, 2, overrides=GENTLE, tag="gentle"),
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
-                            Level("fig3a", 2, 40, 4, 1, overrides=GENTLE))
+                            Level("fig3a", 2, 40, 4, 1, overrides=GENTLE, tag="gentle"))
 LADDERS = {"paper": LADDER, "quick": QUICK}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",

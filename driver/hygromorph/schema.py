@@ -136,6 +136,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
+        "boundary_homotopy": Key(int, 0, "", "transient, coupled: 1 retries a time step whose Newton solve fails "
+                                 "through intermediate boundary values of mu before the step is cut (for steps of "
+                                 "mu_ext; slow: each intermediate value is a full coupled solve); 0: cut the step",
+                                 choices=(0, 1)),
         "transient_mode": Key(str, "auto", doc="transient: coupled (diffusion and deformation), quasi-static (a "
                               "sequence of steady solves at mu_ext(t), for ramps and steps), or auto (quasi-static "
                               "when the diffusion time h_top^2/D is below 1e-3 of the ramp time)",

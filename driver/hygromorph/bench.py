@@ -14,7 +14,10 @@ Writes bench/results.csv, one row per level, measured at the level the answer is
   residual_s                   one residual evaluation (kinematics, stresses, assembly of R)
   assembly_over_factorization  assembly_s / factorization_s
   newton_path, newton_final    Newton iterations on the load path's mesh and on the final one
-  load_steps, wall_s           accepted load steps; wall time measured by the driver
+  load_steps                   accepted load steps
+  cpu_s, wall_s                FreeFEM's CPU time; wall time of the run measured by the driver
+                               (meshing and outputs included; with other jobs on the machine the
+                               wall time exceeds the CPU time)
   time_per_newton_s            (assembly + factorisation + residuals) per iteration, final level
   peak_rss_mb, mb_per_kdof     peak resident memory of the FreeFEM process, and per 1000 dofs
 The split times are FreeFEM's CPU seconds (clock()); FreeFem++ is sequential, so they match the
@@ -90,7 +93,7 @@ QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2
 LADDERS = {"paper": LADDER, "quick": QUICK}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
-           "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "wall_s",
+           "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "cpu_s", "wall_s",
            "time_per_newton_s", "peak_rss_mb", "mb_per_kdof", "converged", "folder")
 
 
@@ -136,7 +139,8 @@ def level_row(level: Level, folder: Path) -> dict[str, Any] | None:
         "newton_path": int(summary.get("newton_iterations_path", 0)),
         "newton_final": int(summary.get("newton_iterations_final", 0)),
         "load_steps": int(summary.get("load_steps", 0)), "rejected_steps": int(summary.get("rejected_steps", 0)),
-        "wall_s": float(summary.get("wall_s", math.nan)), "time_per_newton_s": _per(work, its),
+        "cpu_s": float(summary.get("cpu_s", math.nan)), "wall_s": float(summary.get("wall_s", math.nan)),
+        "time_per_newton_s": _per(work, its),
         "peak_rss_mb": peak_mb, "mb_per_kdof": peak_mb / (dofs / 1000.) if dofs else math.nan,
         "converged": bool(summary.get("converged")), "folder": folder.name,
     }
@@ -207,7 +211,7 @@ def run_bench(out: Path, ladder: str = "paper", overrides: list[str] | None = No
 
 def format_table(table: pd.DataFrame) -> str:
     shown = table.drop(columns=["folder"]).copy()
-    for column in ("assembly_s", "factorization_s", "residual_s", "wall_s", "time_per_newton_s"):
+    for column in ("assembly_s", "factorization_s", "residual_s", "cpu_s", "wall_s", "time_per_newton_s"):
         shown[column] = shown[column].map(lambda v: f"{v:.3g}")
     for column in ("assembly_over_factorization", "peak_rss_mb", "mb_per_kdof"):
         shown[column] = shown[column].map(lambda v: f"{v:.3g}")

@@ -14,10 +14,10 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-# The cheapest hard cases (draft, one core): a 20 um thin strip rolling 2.3 turns on elements 25
-# times longer than its layers; a 10 mm wide barrel whose clamp's 3D stress state dominates; the
-# thickness ratios 1:10 and 10:1 (15-30 s each).
-IN_CHECK = ("thin", "barrel-wide", "thickness-1-10", "thickness-10-1")
+# The cheapest hard cases (draft, one core, 7-15 s each): a 20 um thin strip rolling 2.3 turns on
+# elements 25 times longer than its layers; the thickness ratios 1:10 and 10:1. (barrel-wide, 40 s,
+# is left to `make hard`: make check is at its 15-minute budget.)
+IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1")
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,8 @@
 """The assembled tangent is the derivative of the assembled residual; Newton converges quadratically."""
 from __future__ import annotations
 
+import math
+
 import pandas as pd
 import pytest
 
@@ -61,3 +63,17 @@ def test_the_quadratic_test_tells_newton_from_a_linear_method():
     assert (a, b) == (5e-5, 2e-9) and b <= QUADRATIC_CONSTANT * a * a
     a, b = asymptotic_pair([1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
     assert b > QUADRATIC_CONSTANT * a * a
+
+
+def test_corotational_update_turns_without_stretching(tmp_path):
+    """A linearised turn of theta: added, it stretches the strip by theta^2 / 2; applied through
+    the centre-line rotations (solver.update = "corotational"), the strip turns rigidly."""
+    run_check("checks/corotational_update.edp", ["-hm_check_out", str(tmp_path / "u.csv")], tmp_path)
+    table = pd.read_csv(tmp_path / "u.csv")
+    for row in table.itertuples():
+        if row.update == "additive":
+            assert row.max_strain == pytest.approx(row.theta**2 / 2, rel=1e-6)
+        else:
+            assert row.max_strain < 1e-12
+        # both turn the tip by atan(theta): the corotational update keeps the correction's rotation
+        assert row.tip_angle == pytest.approx(math.atan(row.theta), rel=1e-9)

@@ -134,6 +134,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "predictor_stations": Key(int, 100, "", "stations along the strip for the corotational predictor", low=4, high=10000),
         "line_search": Key(str, "energy", doc="Newton line search: accept a step that lowers the energy or the residual "
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
+        "update": Key(str, "corotational", doc="Newton update: u - w (additive), or the correction applied through the "
+                      "strip's centre-line rotations (corotational: a correction that turns part of the strip does not "
+                      "also stretch it)", choices=("additive", "corotational")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
         "boundary_homotopy": Key(int, 0, "", "transient, coupled: 1 retries a time step whose Newton solve fails "

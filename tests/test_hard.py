@@ -14,10 +14,12 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-# The cheapest hard cases (draft, one core, 7-15 s each): a 20 um thin strip rolling 2.3 turns on
-# elements 25 times longer than its layers; the thickness ratios 1:10 and 10:1. (barrel-wide, 40 s,
-# is left to `make hard`: make check is at its 15-minute budget.)
-IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1")
+# The hard cases that take under a minute of CPU at draft (14 Dec 2026): a 20 um thin strip rolling
+# 2.3 turns on elements 25 times longer than its layers; the thickness ratios 1:10 and 10:1; the
+# clamp-driven barrel of a 10 mm wide strip; a strip as narrow as it is thick, coiling 3.9 turns;
+# gamma = 2; a passive layer 10 times stiffer. The others (1-3 min each) are left to `make hard`
+# to keep make check within its 15-minute budget.
+IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff")
 
 
 @pytest.fixture(scope="module")

@@ -59,7 +59,8 @@ accuracy: setup
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
-# not a test: hours on 2 cores, one run at a time; resumable (rerun it). LADDER=quick: 4 minutes.
+# not a test: about 15 CPU minutes plus the 446k-dof level, whose set-up does not finish (README);
+# one run at a time; resumable (rerun it). LADDER=quick: 4 minutes.
 .PHONY: bench
 bench: setup
 	$(VENV)/bin/python -m hygromorph.bench --out bench $(if $(LADDER),--ladder $(LADDER))

@@ -76,8 +76,8 @@ def base_mesh(scene: dict[str, Any]) -> BoxMesh:
                    m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
 
 
-TIMING_COUNTS = ("residual_evaluations", "tangent_assemblies", "chord_solves", "tangent_nnz")
-TIMING_KEYS = ("residual_cpu_s", "assembly_cpu_s", "factorization_cpu_s", "chord_solve_cpu_s", *TIMING_COUNTS)
+TIMING_COUNTS = ("residual_evaluations", "tangent_assemblies", "chord_solves", "updates", "tangent_nnz")
+TIMING_KEYS = ("residual_cpu_s", "assembly_cpu_s", "factorization_cpu_s", "chord_solve_cpu_s", "update_cpu_s", *TIMING_COUNTS)
 
 
 def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any]) -> dict[str, Any]:

@@ -61,10 +61,13 @@ class Level:
     refine: int = 1
     overrides: tuple[str, ...] = ()
     tag: str = ""      # names what the overrides change, in the table
+    path: tuple[int, int] = (0, 0)  # elements along and across the load path's mesh (0: this mesh)
 
     @property
     def mesh(self) -> str:
         text = f"{self.length}x{self.width}x({self.layers}+{self.layers})"
+        if self.path != (0, 0):
+            text += f" path {self.path[0]}x{self.path[1]}"
         return text + (f" split {self.refine}" if self.refine > 1 else "")
 
     @property
@@ -74,19 +77,26 @@ class Level:
     def settings(self) -> dict[str, Any]:
         return {"mesh.quality": "custom", "mesh.order": self.order, "mesh.elements_length": self.length,
                 "mesh.elements_width": self.width, "mesh.elements_top": self.layers,
-                "mesh.elements_bottom": self.layers, "mesh.refine": self.refine}
+                "mesh.elements_bottom": self.layers, "mesh.refine": self.refine,
+                "mesh.path_elements_length": self.path[0], "mesh.path_elements_width": self.path[1]}
 
 
 # Memory at several hundred thousand dofs: Fig. 3(a)'s strip with a 40 times smaller target
 # stretch (lambda_par = 1.001, a gentle bend), solved in one load step, so that the run is a few
-# Newton iterations on 446k P2 dofs (250 x 16 x (2 + 2)) rather than a load path.
+# Newton iterations on 459k P2 dofs (500 x 8 x (2 + 2): elements of 0.1 x 0.125 x 0.05 mm on the
+# 1 mm wide strip) rather than a load path.
 GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1.0")
+# The standard preset of every paper scene: its load path on draft's mesh, one full-load solve on
+# its own (Newton iterations on each reported separately).
+NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
+               for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # Smallest first within each scene, so that an interrupted benchmark has the cheap levels.
 LADDER: tuple[Level, ...] = (
     Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2), Level("fig3a", 2, 40, 4, 1),
     Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 40, 4, 1),
     Level("fig5a", 3, 20, 2, 1),
-    Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"), Level("fig3a", 2, 250, 16, 2, overrides=GENTLE, tag="gentle"),
+    *NESTED,
+    Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"), Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"),
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
                             Level("fig3a", 2, 40, 4, 1, overrides=GENTLE, tag="gentle"))

@@ -146,7 +146,7 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("dofs", "unknowns of the final mesh"),
         ("path_dofs", "unknowns of the mesh the load path was followed on"),
         ("element_order", "polynomial order of the displacement"),
-        ("nested", "1: load path on the base mesh, final solve on the refined one"),
+        ("nested", "1: load path on a coarser base mesh (or lower order), one full-load solve on the final one"),
         ("load_steps", "accepted load steps"),
         ("rejected_steps", "load steps cut and retried"),
         ("newton_iterations", "Newton iterations in all"),

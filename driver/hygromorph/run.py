@@ -28,7 +28,7 @@ from .freefem import FreeFemError, check_freefem, run_script
 from .mesh import BoxMesh, write_box_mesh
 from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # noqa: F401 (re-exported)
 from .schema import SceneError
-from .scene import freefem_arguments, scene_hash, to_toml
+from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, scene_hash, to_toml
 from .shapes import midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
@@ -70,10 +70,25 @@ def read_result(path: Path) -> dict[str, float]:
     return {str(k): float(v) for k, v in zip(table["name"], table["value"])}
 
 
-def base_mesh(scene: dict[str, Any]) -> BoxMesh:
+def base_mesh(scene: dict[str, Any], along: int | None = None, across: int | None = None) -> BoxMesh:
+    """The scene's mesh, or with `along` x `across` cells in plane (the load path's mesh)."""
     g, m = scene["geometry"], scene["mesh"]
-    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], m["elements_length"],
-                   m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
+    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], along or m["elements_length"],
+                   across or m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
+
+
+def mesh_arguments(scene: dict[str, Any], mode: str, raw: Path) -> list[str]:
+    """Writes the mesh files of a run into `raw` and returns their FreeFEM flags. A steady scene with
+    mesh.path_elements_* follows its load path on a mesh of its own (mesh.msh) and solves once on
+    the scene's mesh (final_mesh.msh); transient ones solve on the scene's mesh throughout."""
+    args = ["-hm_mesh_refine", str(scene["mesh"]["refine"])]
+    if mode == "steady" and path_mesh_differs(scene["mesh"]):
+        along, across = path_mesh_counts(scene["mesh"])
+        args += ["-hm_mesh_file", str(write_box_mesh(base_mesh(scene, along, across), raw / "mesh.msh")),
+                 "-hm_mesh_final_file", str(write_box_mesh(base_mesh(scene), raw / "final_mesh.msh"))]
+    else:
+        args += ["-hm_mesh_file", str(write_box_mesh(base_mesh(scene), raw / "mesh.msh"))]
+    return args
 
 
 TIMING_COUNTS = ("residual_evaluations", "tangent_assemblies", "chord_solves", "updates", "tangent_nnz")
@@ -232,12 +247,11 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     write_atomic(out / "summary.json", json.dumps(started, indent=2) + "\n")
 
     t0 = time.monotonic()
-    mesh_path = write_box_mesh(base_mesh(scene), raw / "mesh.msh")
+    mesh_args = mesh_arguments(scene, mode, raw)
     if why and progress:
         progress(f"hm-info {why}")
     solved = quasi_static_scene(scene) if mode == "quasi-static" else scene
-    args = freefem_arguments(solved) + ["-hm_mesh_file", str(mesh_path), "-hm_mesh_refine", str(scene["mesh"]["refine"]),
-                                        "-hm_output_dir", str(raw)]
+    args = freefem_arguments(solved) + mesh_args + ["-hm_output_dir", str(raw)]
     if mode == "quasi-static":
         args += ["-hm_output_step_lines", "1"]
     error = ""

@@ -15,8 +15,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .schema import (LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError,
-                     layer_defaults, layer_keys)
+from .schema import (HASH_NEUTRAL_DEFAULTS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
+                     SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
 
@@ -161,15 +161,9 @@ def _check_consistency(scene: dict[str, Any]) -> None:
     if mesh["elements_width"] % 2:
         raise SceneError("mesh.elements_width", f"{mesh['elements_width']} is odd",
                          "use an even number so that the mid-line y = 0 is a line of nodes")
-    for layer, n_key in (("top", "elements_top"), ("bottom", "elements_bottom")):
-        h = g[f"thickness_{layer}"] / mesh[n_key]
-        for direction, size in (("length", g["length"] / mesh["elements_length"]),
-                                ("width", g["width"] / mesh["elements_width"])):
-            if size / h > MAX_ASPECT_RATIO:
-                raise SceneError(f"mesh.elements_{direction}",
-                                 f"elements {size / h:.0f} times longer ({direction}) than thick in the {layer} layer",
-                                 f"keep the aspect ratio below {MAX_ASPECT_RATIO:g}: more elements along the "
-                                 f"{direction} or fewer through the layer")
+    _check_aspect_ratio(g, mesh, mesh["elements_length"], mesh["elements_width"], "elements")
+    if load["kind"] != "transient" and path_mesh_differs(mesh):
+        _check_path_mesh(g, mesh)
     models = {layer: scene["layers"][layer]["model"] for layer in ("top", "bottom")}
     if "active" not in models.values():
         raise SceneError("layers.top.model", "no active layer: nothing would deform", "set one layer's model to 'active'")
@@ -182,6 +176,44 @@ def _check_consistency(scene: dict[str, Any]) -> None:
         raise SceneError("solver.min_step", f"{s['min_step']:g} exceeds solver.initial_step = {s['initial_step']:g}")
     if s["initial_step"] > s["max_step"]:
         raise SceneError("solver.initial_step", f"{s['initial_step']:g} exceeds solver.max_step = {s['max_step']:g}")
+
+
+def _check_aspect_ratio(g: dict[str, Any], mesh: dict[str, Any], along: int, across: int, prefix: str) -> None:
+    """Elements of a mesh with `along` x `across` cells in plane (keys mesh.<prefix>_length, _width)."""
+    for layer in ("top", "bottom"):
+        h = g[f"thickness_{layer}"] / mesh[f"elements_{layer}"]
+        for direction, size in (("length", g["length"] / along), ("width", g["width"] / across)):
+            if size / h > MAX_ASPECT_RATIO:
+                raise SceneError(f"mesh.{prefix}_{direction}",
+                                 f"elements {size / h:.0f} times longer ({direction}) than thick in the {layer} layer",
+                                 f"keep the aspect ratio below {MAX_ASPECT_RATIO:g}: more elements along the "
+                                 f"{direction} or fewer through the layer")
+
+
+def path_mesh_differs(mesh: dict[str, Any]) -> bool:
+    """Whether a steady scene follows its load path on a mesh of its own (mesh.path_elements_*)."""
+    return (mesh["path_elements_length"], mesh["path_elements_width"]) not in {
+        (0, 0), (mesh["elements_length"], mesh["elements_width"])}
+
+
+def path_mesh_counts(mesh: dict[str, Any]) -> tuple[int, int]:
+    """Elements along and across the load path's mesh (0 in a key: that of the final mesh)."""
+    return (mesh["path_elements_length"] or mesh["elements_length"], mesh["path_elements_width"] or mesh["elements_width"])
+
+
+def _check_path_mesh(g: dict[str, Any], mesh: dict[str, Any]) -> None:
+    along, across = path_mesh_counts(mesh)
+    if mesh["refine"] > 1:
+        raise SceneError("mesh.path_elements_length", "a load path on a mesh of its own and mesh.refine > 1 exclude "
+                         "each other", "set mesh.refine = 1 or both mesh.path_elements_* to 0")
+    if along > mesh["elements_length"] or across > mesh["elements_width"]:
+        raise SceneError("mesh.path_elements_length", f"the load path's mesh ({along} x {across}) is finer than the "
+                         f"mesh ({mesh['elements_length']} x {mesh['elements_width']})",
+                         "use at most as many elements along and across on the path")
+    if across % 2:
+        raise SceneError("mesh.path_elements_width", f"{across} is odd",
+                         "use an even number so that the mid-line y = 0 is a line of nodes")
+    _check_aspect_ratio(g, mesh, along, across, "path_elements")
 
 
 def _check_transient(scene: dict[str, Any]) -> None:
@@ -207,8 +239,11 @@ def _check_transient(scene: dict[str, Any]) -> None:
 
 def scene_hash(scene: dict[str, Any], solver_version: str) -> str:
     """Identity of a resolved scene and the solver version (sorted-key JSON, SHA-256, 16 hex digits)."""
-    payload = json.dumps({"scene": {k: v for k, v in scene.items() if k not in META_KEYS},
-                          "solver": solver_version}, sort_keys=True, separators=(",", ":"))
+    hashed = {k: dict(v) if isinstance(v, dict) else v for k, v in scene.items() if k not in META_KEYS}
+    for (section, key), default in HASH_NEUTRAL_DEFAULTS.items():
+        if section in hashed and hashed[section].get(key, default) == default:
+            hashed[section].pop(key, None)
+    payload = json.dumps({"scene": hashed, "solver": solver_version}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 

@@ -117,6 +117,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      choices=(1, 2, 3)),
         "refine": Key(int, 1, "", "the final mesh splits each element of the base mesh refine^3 times; the load path "
                       "is followed on the base mesh (quality = custom)", low=1, high=4),
+        "path_elements_length": Key(int, 0, "", "steady scenes: elements along the length of a coarser mesh on which "
+                                    "the load path is followed before a full-load Newton solve on the mesh above "
+                                    "(0: the path on that mesh) (quality = custom)", low=0, high=5000),
+        "path_elements_width": Key(int, 0, "", "steady scenes: elements across the width of the load path's mesh, even "
+                                   "(0: elements_width) (quality = custom)", low=0, high=1000),
     },
     "solver": {
         "tolerance": Key(float, 1e-9, "", "final Newton tolerance on ||R|| relative to the full-load residual of the flat strip",
@@ -161,15 +166,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 
-# Quality presets: the base mesh (elements along the length, across the width, through each
-# layer), the element order and the refinement of the final mesh. Chosen for the paper's
-# 50 mm x 5 mm x 2 x 100 um strips; see the README's accuracy table.
-QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine")
+# Quality presets: the mesh (elements along the length, across the width, through each layer),
+# the element order, the refinement of the final mesh and the mesh of the load path (steady
+# scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
+# the paper's 50 mm x 5 mm x 2 x 100 um strips; see the README's accuracy table.
+QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
+                "path_elements_length", "path_elements_width")
+_LAYERS = {"elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1}
 QUALITY: dict[str, dict[str, int]] = {
-    "draft": {"elements_length": 20, "elements_width": 2, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
-    "standard": {"elements_length": 40, "elements_width": 4, "elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1},
-    "fine": {"elements_length": 40, "elements_width": 4, "elements_top": 2, "elements_bottom": 2, "order": 3, "refine": 1},
+    "draft": {"elements_length": 20, "elements_width": 2, **_LAYERS, "path_elements_length": 0, "path_elements_width": 0},
+    "standard": {"elements_length": 40, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
+    "fine": {"elements_length": 80, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
 }
+# Keys added after runs were first cached whose default reproduces what runs did before: left out
+# of a scene's hash while at that default, so that adding them keeps cached runs valid.
+HASH_NEUTRAL_DEFAULTS: dict[tuple[str, str], Any] = {("mesh", "path_elements_length"): 0,
+                                                     ("mesh", "path_elements_width"): 0}
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -103,3 +103,25 @@ def test_rerunning_the_ladder_recomputes_nothing(ladder):
     assert {p: p.stat().st_mtime_ns for p in out.glob("*/summary.json")} == before
     again = pd.read_csv(out / "accuracy.csv")
     pd.testing.assert_frame_equal(again, acc)
+
+
+def test_converged_estimate_adds_the_extrapolated_corrections_of_each_direction():
+    # f = 2 + 0.3 hx^2 + 0.05 hy^3 + 0.01 hz^2: three families refine one direction each from the
+    # shared level (hx, hy, hz) = (1, 1, 1); the estimate is the exact limit 2
+    from hygromorph.accuracy import Family, converged_estimate
+
+    def f(hx, hy, hz):
+        return 2.0 + 0.3 * hx ** 2 + 0.05 * hy ** 3 + 0.01 * hz ** 2
+
+    ladder = (Family("x", tuple({"n": n} for n in (1, 2, 4)), "n"), Family("y", tuple({"n": n} for n in (1, 2, 4)), "n"),
+              Family("z", tuple({"n": n} for n in (1, 2, 4)), "n"), Family("presets", ({"n": 1},)))
+    rows = []
+    for family in ("x", "y", "z"):
+        for level, n in enumerate((1, 2, 4)):
+            h = {d: (1.0 / n if d == family else 1.0) for d in "xyz"}
+            folder = "base" if n == 1 else f"{family}{n}"
+            rows.append({"family": family, "level": level, "folder": folder, "out": f(h["x"], h["y"], h["z"])})
+    rows.append({"family": "presets", "level": 0, "folder": "base", "out": f(1, 1, 1)})
+    assert converged_estimate(pd.DataFrame(rows), ladder, "out", 0.0) == pytest.approx(2.0, abs=1e-12)
+    # without a level shared by the families there is no estimate
+    assert math.isnan(converged_estimate(pd.DataFrame([r for r in rows if r["folder"] != "base"]), ladder, "out", 0.0))

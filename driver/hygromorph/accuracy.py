@@ -13,10 +13,15 @@ For each output f (tip displacement, curvature k1, k2, twist) and level:
                       levels: from the three finest f1, f2, f3 (ratio r) the observed order
                       p = ln(|f1 - f2| / |f2 - f3|) / ln r and f_extrapolated = f3 - (f2 - f3)/(r^p - 1)
   order_<f>           that observed order p (the same on every row of the family)
+  err_converged_<f>   |f - f_converged| / scale, f_converged the converged value estimated from
+                      the families that refine one direction each from a level they share (at
+                      the reference's order): f_base + sum over them of (f_extrapolated - f_base),
+                      since the errors of the directions add to leading order; a family whose
+                      extrapolation is undefined contributes its finest level instead
 The scale is the size of the vector an output belongs to in the reference run: |u_tip| for
 the tip components, |(k1, k2, tau)| for the curvatures and the twist, so that an output that
 vanishes (no twist in a pure bend) is measured against the shape's overall curvature.
-err_finest and err_richardson are the largest over the outputs.
+err_finest, err_richardson and err_converged are the largest over the outputs.
 
 Output folder: the point folders, sweep.json (kind "accuracy"), table.csv (as a sweep),
 accuracy.csv (one row per level) and accuracy.png (error against wall time, Pareto front).
@@ -41,7 +46,8 @@ SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"), ("curvature_k1_per_m", "cu
 # Differences between levels below this fraction of an output's scale are solver noise (the
 # Newton tolerances are ~1e-6 relative): no order is fitted to them.
 NOISE = 1e-7
-MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading", "refine")
+MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading", "refine",
+             "path_elements_length", "path_elements_width")
 
 
 @dataclass(frozen=True)
@@ -75,10 +81,11 @@ PAPER = (
     Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
     Family("P3-length", tuple(_mesh(3, n, 4, 1) for n in (10, 20, 40, 80)), "elements_length"),
     Family("P3-width", tuple(_mesh(3, 40, n, 1) for n in (2, 4, 8)), "elements_width"),
-    Family("P3-thickness", tuple(_mesh(3, 40, 4, n) for n in (1, 2, 4)), "elements_top"),
     Family("P2-length", tuple(_mesh(2, n, 4, 1) for n in (20, 40, 80)), "elements_length"),
     Family("P3-graded", tuple(_mesh(3, 20, 4, 1, g) for g in (2.0, 4.0))),
     Family("P1-locking", (_mesh(1, 40, 4, 1),)),
+    # Last: its finest level costs as much as all the others together.
+    Family("P3-thickness", tuple(_mesh(3, 40, 4, n) for n in (1, 2, 4)), "elements_top"),
 )
 # A few seconds per level on strips up to ~25 mm long with 100 um layers (tests, smoke runs).
 COARSE = (
@@ -135,14 +142,38 @@ def richardson(values: list[float], ratio: float, floor: float = 0.0) -> tuple[f
     return p, f3 - d2 / (ratio ** p - 1.0)
 
 
+def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: str, noise: float) -> float:
+    """f_converged of the module doc from the converged rows of one element order (NaN without a
+    shared level of at least one family of three)."""
+    families = []
+    for family in ladder:
+        ratio = family.ratio()
+        levels = rows[rows["family"] == family.name].sort_values("level")
+        if ratio is not None and len(levels) == len(family.levels) and len(levels) >= 3:
+            families.append((ratio, levels))
+    if not families:
+        return math.nan
+    shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
+    if len(shared) != 1:
+        return math.nan
+    (base_folder,) = shared
+    base = float(families[0][1].set_index("folder").loc[base_folder, output])
+    estimate = base
+    for ratio, levels in families:
+        values = [float(v) for v in levels[output].iloc[-3:]]
+        _, extrapolated = richardson(values, ratio, noise)
+        estimate += (extrapolated if math.isfinite(extrapolated) else values[-1]) - base
+    return estimate
+
+
 def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFrame:
     """Errors against the finest run and by Richardson extrapolation, observed orders (see module doc)."""
     acc = table.copy()
     good = acc[acc["converged"].astype(bool)] if len(acc) else acc
-    for c in ("err_finest", "err_richardson"):
+    for c in ("err_finest", "err_richardson", "err_converged"):
         acc[c] = math.nan
     for output in OUTPUTS:
-        for c in ("err_finest_", "err_richardson_", "order_"):
+        for c in ("err_finest_", "err_richardson_", "err_converged_", "order_"):
             acc[c + output] = math.nan
     acc["reference"] = False
     if good.empty:
@@ -167,19 +198,25 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
             if math.isfinite(extrapolated):
                 acc.loc[index & converged, "err_richardson_" + output] = (
                     (acc.loc[index & converged, output] - extrapolated).abs() / scales[output])
+    for output in OUTPUTS:
+        limit = converged_estimate(top, ladder, output, NOISE * scales[output])
+        if math.isfinite(limit):
+            acc.loc[converged, "err_converged_" + output] = (acc.loc[converged, output] - limit).abs() / scales[output]
     acc["err_finest"] = acc[["err_finest_" + o for o in OUTPUTS]].max(axis=1, skipna=True)
-    rich = acc[["err_richardson_" + o for o in OUTPUTS]]
-    acc["err_richardson"] = rich.max(axis=1, skipna=True).where(rich.notna().any(axis=1))
+    for kind in ("richardson", "converged"):
+        errors = acc[[f"err_{kind}_" + o for o in OUTPUTS]]
+        acc[f"err_{kind}"] = errors.max(axis=1, skipna=True).where(errors.notna().any(axis=1))
     return acc
 
 
 ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
                     "mesh.elements_bottom", "mesh.clamp_grading", "dofs", "newton_iterations", "load_steps", "wall_s",
-                    "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson")
+                    "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson", "err_converged")
 
 
 def select_columns(acc: pd.DataFrame) -> pd.DataFrame:
-    per_output = [f"{prefix}{o}" for o in OUTPUTS for prefix in ("", "err_finest_", "err_richardson_", "order_")]
+    per_output = [f"{prefix}{o}" for o in OUTPUTS
+                  for prefix in ("", "err_finest_", "err_richardson_", "err_converged_", "order_")]
     return acc[[*ACCURACY_COLUMNS, *per_output, "error", "folder"]]
 
 
@@ -195,29 +232,31 @@ def pareto(wall: np.ndarray, error: np.ndarray) -> np.ndarray:
 
 
 def plot_accuracy(acc: pd.DataFrame, path: Path, title: str) -> None:
-    """Largest relative error against wall time, log-log, one marker per family, Pareto front."""
+    """Largest relative error against wall time, log-log, one marker per family, Pareto front; the
+    error against the converged estimate where the ladder gives one, else against the finest run."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    error = "err_converged" if acc["err_converged"].notna().any() else "err_finest"
     fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
-    data = acc[acc["converged"].astype(bool) & (acc["err_finest"] > 0)].drop_duplicates("folder")
+    data = acc[acc["converged"].astype(bool) & (acc[error] > 0)].drop_duplicates("folder")
     markers = "osD^v<>ph*"
     for i, (family, group) in enumerate(data.groupby("family", sort=False)):
-        ax.loglog(group["wall_s"], group["err_finest"], markers[i % len(markers)], color=f"C{i}", label=family)
+        ax.loglog(group["wall_s"], group[error], markers[i % len(markers)], color=f"C{i}", label=family)
         for _, row in group.iterrows():
             ax.annotate(f"P{int(row['mesh.order'])} {int(row['mesh.elements_length'])}x{int(row['mesh.elements_width'])}"
-                        f"x{int(row['mesh.elements_top'])}", (row["wall_s"], row["err_finest"]), fontsize=6,
+                        f"x{int(row['mesh.elements_top'])}", (row["wall_s"], row[error]), fontsize=6,
                         xytext=(3, 3), textcoords="offset points")
     if len(data):
-        front = pareto(data["wall_s"].to_numpy(float), data["err_finest"].to_numpy(float))
-        ax.step(data["wall_s"].to_numpy()[front], data["err_finest"].to_numpy()[front], where="post", color="k",
+        front = pareto(data["wall_s"].to_numpy(float), data[error].to_numpy(float))
+        ax.step(data["wall_s"].to_numpy()[front], data[error].to_numpy()[front], where="post", color="k",
                 lw=1, alpha=0.6, label="Pareto front")
-        ax.plot(data["wall_s"].to_numpy()[front], data["err_finest"].to_numpy()[front], "o", mfc="none", mec="k", ms=11)
+        ax.plot(data["wall_s"].to_numpy()[front], data[error].to_numpy()[front], "o", mfc="none", mec="k", ms=11)
     for _, row in acc[acc["reference"].astype(bool)].iterrows():
         ax.axvline(row["wall_s"], color="0.4", ls=":", lw=1, label=f"finest run (the reference), {int(row['dofs'])} dofs")
     ax.set_xlabel("wall time (s)")
-    ax.set_ylabel("largest relative error against the finest run")
+    ax.set_ylabel("largest relative error against the " + ("converged estimate" if error == "err_converged" else "finest run"))
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     if ax.get_legend_handles_labels()[0]:

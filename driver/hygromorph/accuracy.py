@@ -87,6 +87,11 @@ PAPER = (
     # Last: its finest level costs as much as all the others together.
     Family("P3-thickness", tuple(_mesh(3, 40, 4, n) for n in (1, 2, 4)), "elements_top"),
 )
+# The presets and the two directions that matter on the paper's strips (the thickness family of
+# PAPER moves fig3b's tip by 5e-4 from one to two elements per layer): an hour on 2 cores.
+CALIBRATION = PAPER[:3]
+# The presets alone, errors against fine (transient scenes, whose runs cost minutes at draft).
+PRESETS = PAPER[:1]
 # A few seconds per level on strips up to ~25 mm long with 100 um layers (tests, smoke runs).
 COARSE = (
     Family("P2-length", tuple(_mesh(2, n, 2, 1) for n in (4, 8, 16)), "elements_length"),
@@ -96,7 +101,8 @@ COARSE = (
 SMOKE = (
     Family("P3-length", tuple(_mesh(3, n, 2, 1) for n in (10, 20, 40)), "elements_length"),
 )
-LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "smoke": SMOKE, "coarse": COARSE}
+LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "calibration": CALIBRATION, "presets": PRESETS, "smoke": SMOKE,
+                                          "coarse": COARSE}
 
 
 def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...],
@@ -210,7 +216,8 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
 
 
 ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
-                    "mesh.elements_bottom", "mesh.clamp_grading", "dofs", "newton_iterations", "load_steps", "wall_s",
+                    "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
+                    "dofs", "newton_iterations", "load_steps", "wall_s",
                     "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson", "err_converged")
 
 

@@ -90,12 +90,16 @@ GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1
 # its own (Newton iterations on each reported separately).
 NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
                for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
+# Modified Newton (solver.chord = 1: keep the factorisation while the residual falls fast) beside
+# the same levels with a new tangent every iteration.
+CHORD = (Level("fig3b", 3, 40, 4, 1, overrides=("solver.chord=1",), tag="chord"),
+         Level("fig5a", 3, 20, 2, 1, overrides=("solver.chord=1",), tag="chord"))
 # Smallest first within each scene, so that an interrupted benchmark has the cheap levels.
 LADDER: tuple[Level, ...] = (
     Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2), Level("fig3a", 2, 40, 4, 1),
     Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 40, 4, 1),
     Level("fig5a", 3, 20, 2, 1),
-    *NESTED,
+    *NESTED, *CHORD,
     Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"), Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"),
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),

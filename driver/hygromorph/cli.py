@@ -433,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
     p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
     p.add_argument("--ladder", default="paper",
-                   help="ladder of discretisations: paper (hours), smoke (minutes), coarse (short test strips)")
+                   help="ladder of discretisations: paper (hours), calibration (presets, length, width: an hour), "
+                        "presets (the three presets), smoke (minutes), coarse (short test strips)")
     p.add_argument("--jobs", type=int, default=1,
                    help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
     p.add_argument("--force", action="store_true",

@@ -122,19 +122,28 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_anything_runs(tm
 
 def test_a_load_path_on_a_coarser_mesh_ends_at_the_same_shape_as_the_path_on_the_mesh_itself(tmp_path):
     # the full-load Newton solve on the 12 x 4 mesh starts from the 6 x 2 path's interpolated
-    # solution; both runs converge to 1e-9, so they find the same discrete equilibrium
+    # solution; both runs converge to 1e-9, so they find the same discrete equilibrium. With one
+    # full-load iteration allowed that solve fails, and the path is taken up on the 12 x 4 mesh
+    # from the 6 x 2 path's state at a load fraction of at most 0.5, to the same end.
     mesh = "[mesh]\nquality = \"custom\"\nelements_length = 12\nelements_width = 4\norder = 2\n"
+    path = "path_elements_length = 6\npath_elements_width = 2\n"
     base = SMALL.split("[mesh]")[0]
     summaries = {}
-    for name, path in (("direct", ""), ("path", "path_elements_length = 6\npath_elements_width = 2\n")):
-        (tmp_path / f"{name}.toml").write_text(base + mesh + path)
+    for name, extra in (("direct", ""), ("path", path), ("restart", path + "[solver]\nfinal_max_iterations = 1\n")):
+        (tmp_path / f"{name}.toml").write_text(base + mesh + extra)
         proc = hygromorph("run", str(tmp_path / f"{name}.toml"), "--out", str(tmp_path / name), "--quiet")
         assert proc.returncode == 0, proc.stderr
         summaries[name] = json.loads((tmp_path / name / "summary.json").read_text())
-    direct, nested = summaries["direct"], summaries["path"]
-    assert nested["nested"] == 1 and nested["path_dofs"] < nested["dofs"] == direct["dofs"]
-    assert nested["newton_iterations_final"] <= 10
-    tip, tip_ref = nested["tip_displacement"], direct["tip_displacement"]
-    scale = max(abs(v) for v in tip_ref)
-    assert max(abs(a - b) for a, b in zip(tip, tip_ref)) < 1e-6 * scale
+    direct = summaries["direct"]
     assert (tmp_path / "path" / "raw" / "final_mesh.msh").exists()
+    for name in ("path", "restart"):
+        nested = summaries[name]
+        assert nested["nested"] == 1 and nested["path_dofs"] < nested["dofs"] == direct["dofs"]
+        tip, tip_ref = nested["tip_displacement"], direct["tip_displacement"]
+        scale = max(abs(v) for v in tip_ref)
+        assert max(abs(a - b) for a, b in zip(tip, tip_ref)) < 1e-6 * scale, name
+    assert summaries["path"]["newton_iterations_final"] <= 10
+    newton = pd.read_csv(tmp_path / "restart" / "newton.csv")
+    restart = newton[(newton["stage"] == "final") & (newton["step"] == 0)]
+    assert len(restart) and 0 < restart["load_fraction"].iloc[0] <= 0.5
+    assert (newton[newton["stage"] == "final"]["load_fraction"] < restart["load_fraction"].iloc[0]).sum() == 0

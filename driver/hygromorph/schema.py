@@ -130,6 +130,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "increment_tolerance": Key(float, 1e-6, "", "final Newton: largest last correction of the displacement, "
                                    "relative to the largest displacement", low=1e-12, high=1e-2),
         "max_iterations": Key(int, 15, "", "Newton iterations per load step before the step is cut", low=1, high=200),
+        "final_max_iterations": Key(int, 0, "", "nested runs: Newton iterations of the full-load solve on the final "
+                                    "discretisation before the load path is taken up there (0: max_iterations)",
+                                    low=0, high=200),
         "initial_step": Key(float, 0.01, "", "first load increment (fraction of the load)", low=1e-6, high=1.0),
         "min_step": Key(float, 1e-4, "", "smallest load increment before the run gives up", low=1e-9, high=1.0),
         "max_step": Key(float, 0.5, "", "largest load increment", low=1e-6, high=1.0),
@@ -181,7 +184,8 @@ QUALITY: dict[str, dict[str, int]] = {
 # Keys added after runs were first cached whose default reproduces what runs did before: left out
 # of a scene's hash while at that default, so that adding them keeps cached runs valid.
 HASH_NEUTRAL_DEFAULTS: dict[tuple[str, str], Any] = {("mesh", "path_elements_length"): 0,
-                                                     ("mesh", "path_elements_width"): 0}
+                                                     ("mesh", "path_elements_width"): 0,
+                                                     ("solver", "final_max_iterations"): 0}
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -229,7 +229,7 @@ def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     sweep = write_sweep(tmp_path, 'base = "bend.toml"\n[vary]\n"layers.top.fiber_angle" = [0.0, 45.0, 90.0]\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "hygromorph", "sweep", str(sweep), "--out", str(out), "--jobs", "1", "--no-pictures",
-           "--set", "geometry.length=0.02", "--set", "mesh.elements_length=12"]  # a few seconds per point
+           "--set", "geometry.length=0.02", "--set", "mesh.elements_length=48"]  # seconds per point: caught mid-run
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     finished: dict[str, int] = {}

@@ -125,3 +125,15 @@ def test_converged_estimate_adds_the_extrapolated_corrections_of_each_direction(
     assert converged_estimate(pd.DataFrame(rows), ladder, "out", 0.0) == pytest.approx(2.0, abs=1e-12)
     # without a level shared by the families there is no estimate
     assert math.isnan(converged_estimate(pd.DataFrame([r for r in rows if r["folder"] != "base"]), ladder, "out", 0.0))
+
+
+def test_a_tolerance_family_refines_by_a_ratio_above_one_and_extrapolates_alone():
+    # time tolerances shrink by 4 per level; f = 1 + 0.2 tol (first order in the tolerance)
+    from hygromorph.accuracy import Family, converged_estimate
+
+    tolerances = (1.6e-2, 4e-3, 1e-3)
+    family = Family("time-tolerance", tuple({"solver.time_tolerance": t} for t in tolerances), "solver.time_tolerance")
+    assert family.ratio() == pytest.approx(4.0)
+    rows = pd.DataFrame([{"family": family.name, "level": i, "folder": f"t{i}", "out": 1.0 + 0.2 * t}
+                         for i, t in enumerate(tolerances)])
+    assert converged_estimate(rows, (family,), "out", 0.0) == pytest.approx(1.0, abs=1e-12)

@@ -52,7 +52,9 @@ MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elem
 
 @dataclass(frozen=True)
 class Family:
-    """Levels of mesh settings; `refined` names the mesh keys scaled by a constant ratio (or none)."""
+    """Levels of settings (mesh keys, or dotted scene keys such as solver.time_tolerance);
+    `refined` names the key scaled by a constant ratio from level to level (or none): growing
+    element counts or a shrinking tolerance, the ratio counted > 1 either way."""
 
     name: str
     levels: tuple[dict[str, Any], ...]
@@ -62,8 +64,13 @@ class Family:
         if not self.refined or len(self.levels) < 2:
             return None
         n = [level[self.refined] for level in self.levels]
-        ratios = {round(b / a, 9) for a, b in zip(n, n[1:])}
+        ratios = {round(max(b / a, a / b), 9) for a, b in zip(n, n[1:])}
         return ratios.pop() if len(ratios) == 1 else None
+
+
+def scene_key(key: str) -> str:
+    """The dotted scene key of a level's key (mesh keys are written without their section)."""
+    return key if "." in key else f"mesh.{key}"
 
 
 def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0) -> dict[str, Any]:
@@ -97,25 +104,34 @@ COARSE = (
     Family("P2-length", tuple(_mesh(2, n, 2, 1) for n in (4, 8, 16)), "elements_length"),
     Family("P1-locking", (_mesh(1, 8, 2, 1),)),
 )
+# Transient scenes: the presets at the default time tolerance and the draft mesh with the
+# tolerance of the time step control divided by 4 twice (coupled mode: its time error).
+TRANSIENT = (
+    Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
+    Family("time-tolerance", tuple({**_preset("draft"), "solver.time_tolerance": t} for t in (1.6e-2, 4e-3, 1e-3)),
+           "solver.time_tolerance"),
+)
 # Minutes on the paper's strips: P3 along the length on the draft cross-section (a quick look).
 SMOKE = (
     Family("P3-length", tuple(_mesh(3, n, 2, 1) for n in (10, 20, 40)), "elements_length"),
 )
-LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "calibration": CALIBRATION, "presets": PRESETS, "smoke": SMOKE,
-                                          "coarse": COARSE}
+LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "calibration": CALIBRATION, "presets": PRESETS,
+                                          "transient": TRANSIENT, "smoke": SMOKE, "coarse": COARSE}
 
 
 def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...],
                   overrides: Iterable[str] = ()) -> tuple[list[Point], list[dict[str, Any]]]:
     """The points (checked) and the table entries {folder, values} of a ladder, in ladder order."""
     overrides = list(overrides)
+    settings = {scene_key(k) for family in ladder for level in family.levels for k in level}
     for item in overrides:
-        if item.strip().startswith("mesh."):
-            raise SceneError(item.partition("=")[0].strip(), "the ladder sets the mesh", "drop this --set")
+        key = item.partition("=")[0].strip()
+        if key.startswith("mesh.") or key in settings:
+            raise SceneError(key, "the ladder sets " + ("the mesh" if key.startswith("mesh.") else "this key"), "drop this --set")
     combos, labels = [], []
     for family in ladder:
         for i, level in enumerate(family.levels):
-            combo = {"mesh.quality": "custom", **{f"mesh.{k}": v for k, v in level.items()}}
+            combo = {"mesh.quality": "custom", **{scene_key(k): v for k, v in level.items()}}
             combos.append(combo)
             labels.append({"family": family.name, "level": i})
     points = plan(raw, combos, overrides, str(raw.get("name", "scene")))
@@ -159,6 +175,11 @@ def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: s
             families.append((ratio, levels))
     if not families:
         return math.nan
+    if len(families) == 1:
+        ratio, levels = families[0]
+        values = [float(v) for v in levels[output].iloc[-3:]]
+        extrapolated = richardson(values, ratio, noise)[1]
+        return extrapolated if math.isfinite(extrapolated) else values[-1]
     shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
     if len(shared) != 1:
         return math.nan
@@ -224,7 +245,8 @@ ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "me
 def select_columns(acc: pd.DataFrame) -> pd.DataFrame:
     per_output = [f"{prefix}{o}" for o in OUTPUTS
                   for prefix in ("", "err_finest_", "err_richardson_", "err_converged_", "order_")]
-    return acc[[*ACCURACY_COLUMNS, *per_output, "error", "folder"]]
+    settings = [c for c in acc.columns if c.startswith("solver.")]
+    return acc[[*ACCURACY_COLUMNS, *settings, *per_output, "error", "folder"]]
 
 
 def pareto(wall: np.ndarray, error: np.ndarray) -> np.ndarray:
@@ -291,7 +313,8 @@ def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", override
         raise SceneError("--ladder", f"unknown ladder {ladder!r}", "one of " + ", ".join(LADDERS))
     points, entries = ladder_points(raw, LADDERS[ladder], overrides)
     prepare_output(out)
-    keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)]]
+    settings = dict.fromkeys(k for f in LADDERS[ladder] for level in f.levels for k in level if "." in k)
+    keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)], *settings]
     with FolderLock(out):
         write_manifest(out, "accuracy", source or Path(""), keys, entries,
                        {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})

@@ -1,8 +1,9 @@
 """What accuracy costs: a ladder of discretisations of one scene, its errors and its wall times.
 
 A ladder is a list of families. A family refines one thing (elements along the length, across
-the width, through the layers) by a constant ratio from level to level at one element order, or
-is a plain list of settings (the quality presets, a graded mesh, P1 once to show its locking).
+the width, through the layers, or the time tolerance of a transient scene) by a constant ratio
+from level to level at one element order, or is a plain list of settings (the quality presets,
+a graded mesh, P1 once to show its locking).
 Every level is a point of the sweep machinery (sweep.py): its own folder named by the hash of
 its resolved scene, resumable, never computed twice (levels shared by families run once).
 

@@ -51,12 +51,16 @@ figures: setup
 
 # Accuracy versus wall time: the `paper` ladder of discretisations (presets, refinements along the
 # length, width and thickness, P2, graded, P1) on Fig. 3(b), the `calibration` ladder (presets,
-# length, width) on Fig. 5(a). A benchmark, not a test: hours on 2 cores, one run at a time so
-# that wall times are not disturbed; resumable (rerun it).
+# length, width) on Fig. 5(a), the presets on Fig. 6; then the converged values each is measured
+# against into tests/references/converged.csv (review the diff before committing it). A
+# benchmark, not a test: hours on 2 cores, one run at a time so that wall times are not
+# disturbed; resumable (rerun it).
 .PHONY: accuracy
 accuracy: setup
 	$(HYGROMORPH) accuracy cases/fig3b.toml --out results/accuracy/fig3b --ladder paper
 	$(HYGROMORPH) accuracy cases/fig5a.toml --out results/accuracy/fig5a --ladder calibration
+	$(HYGROMORPH) accuracy cases/fig6.toml --out results/accuracy/fig6 --ladder presets
+	$(VENV)/bin/python -m hygromorph.references --converged-from results/accuracy
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,

@@ -137,3 +137,21 @@ def test_a_tolerance_family_refines_by_a_ratio_above_one_and_extrapolates_alone(
     rows = pd.DataFrame([{"family": family.name, "level": i, "folder": f"t{i}", "out": 1.0 + 0.2 * t}
                          for i, t in enumerate(tolerances)])
     assert converged_estimate(rows, (family,), "out", 0.0) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_converged_values_are_written_and_collected_beside_the_references(ladder, tmp_path):
+    # the coarse ladder has one refining family: its Richardson limit is the converged value
+    from hygromorph.references import collect_converged
+
+    tmp, acc = ladder
+    converged = pd.read_csv(tmp / "out" / "converged.csv")
+    assert list(converged["output"]) == ["tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m",
+                                         "twist_per_m"]
+    k1 = converged.set_index("output").loc["curvature_k1_per_m"]
+    p2 = acc[acc["family"] == "P2-length"].sort_values("level")
+    assert k1["method"] == "converged estimate"
+    assert k1["value"] == pytest.approx(p2["curvature_k1_per_m"].iloc[-1], rel=5e-3)
+    assert collect_converged(tmp, tmp_path / "converged.csv") == 0
+    collected = pd.read_csv(tmp_path / "converged.csv")
+    assert len(collected) == 6 and set(collected["study"]) == {"out"}
+    assert collect_converged(tmp_path / "nothing", tmp_path / "none.csv") == 1

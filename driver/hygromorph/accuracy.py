@@ -25,7 +25,8 @@ vanishes (no twist in a pure bend) is measured against the shape's overall curva
 err_finest, err_richardson and err_converged are the largest over the outputs.
 
 Output folder: the point folders, sweep.json (kind "accuracy"), table.csv (as a sweep),
-accuracy.csv (one row per level) and accuracy.png (error against wall time, Pareto front).
+accuracy.csv (one row per level), accuracy.png (error against wall time, Pareto front) and
+converged.csv (the value each output is measured against, and how it was obtained).
 """
 from __future__ import annotations
 
@@ -237,6 +238,25 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
     return acc
 
 
+def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str, ladder_name: str) -> pd.DataFrame:
+    """The value each output is measured against: the converged estimate where the ladder gives
+    one, else the finest run's value (converged.csv; make accuracy collects these beside the
+    regression references)."""
+    good = table[table["converged"].astype(bool)] if len(table) else table
+    if good.empty:
+        return pd.DataFrame(columns=["scene", "ladder", "output", "value", "method", "finest_folder"])
+    top = good[good["mesh.order"] == good["mesh.order"].max()]
+    finest = top.loc[top["dofs"].idxmax()]
+    rows = []
+    for output in OUTPUTS:
+        limit = converged_estimate(top, ladder, output, NOISE * (_scale(finest, output) or 1.0))
+        estimated = math.isfinite(limit)
+        rows.append({"scene": scene, "ladder": ladder_name, "output": output,
+                     "value": limit if estimated else float(finest[output]),
+                     "method": "converged estimate" if estimated else "finest run", "finest_folder": finest["folder"]})
+    return pd.DataFrame(rows)
+
+
 ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
                     "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
                     "dofs", "newton_iterations", "load_steps", "wall_s",
@@ -302,6 +322,7 @@ def write_accuracy(out: Path) -> pd.DataFrame:
     write_csv(table, out / "table.csv")
     acc = select_columns(accuracy_table(table, ladder))
     write_csv(acc, out / "accuracy.csv")
+    write_csv(converged_table(table, ladder, manifest.get("scene", ""), manifest["ladder"]), out / "converged.csv")
     plot_accuracy(acc, out / "accuracy.png", f"{manifest.get('scene', '')}: ladder '{manifest['ladder']}'")
     return acc
 

@@ -4,6 +4,9 @@ Runs the paper's steady scenes (Figs. 3-5) at the quality the tests use (draft) 
   tests/references/steady_draft.csv        one row per scene (SI units)
   tests/references/steady_draft.meta.json  solver versions, scene hashes, date, command
 The tolerances (tests/references/steady_draft.tolerances.csv) are written by hand, not here.
+With --converged-from DIR (make accuracy) it only collects the converged values of the accuracy
+studies in DIR/*/converged.csv into tests/references/converged.csv (the values each scene is
+measured against, with how each was obtained), and runs nothing.
 Review the diff of the CSV before committing it: a reference records what the code computes,
 it is not checked by anything but review.
 """
@@ -15,21 +18,40 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pandas as pd
+
 from . import __version__
 from .freefem import freefem_version
 from .regression import COLUMNS, STEADY_SCENES, run_scenes, scene_at, write_meta
 from .scene import scene_hash
+from .sweep import write_csv
 
 QUALITY = "draft"
+
+
+def collect_converged(root: Path, path: Path) -> int:
+    """Concatenates root/*/converged.csv (one accuracy study each) into `path`, sorted by scene."""
+    parts = sorted(root.glob("*/converged.csv"))
+    if not parts:
+        print(f"references: no {root}/*/converged.csv; run `make accuracy` first", file=sys.stderr)
+        return 1
+    table = pd.concat([pd.read_csv(p).assign(study=p.parent.name) for p in parts], ignore_index=True)
+    write_csv(table.sort_values(["study", "output"], kind="stable"), path)
+    print(f"references: {len(table)} converged values from {len(parts)} studies in {path}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hygromorph.references", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="tests/references", help="folder of the reference files")
     parser.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
+    parser.add_argument("--converged-from", type=Path, default=None,
+                        help="only collect DIR/*/converged.csv of `hygromorph accuracy` runs into OUT/converged.csv")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.converged_from is not None:
+        return collect_converged(args.converged_from, out / "converged.csv")
     with tempfile.TemporaryDirectory(prefix="hygromorph-references-") as tmp:
         table = run_scenes(STEADY_SCENES, QUALITY, Path(tmp), args.jobs)
     if not table["converged"].all():

@@ -106,12 +106,13 @@ COARSE = (
     Family("P2-length", tuple(_mesh(2, n, 2, 1) for n in (4, 8, 16)), "elements_length"),
     Family("P1-locking", (_mesh(1, 8, 2, 1),)),
 )
-# Transient scenes: the presets at the default time tolerance and the draft mesh with the
-# tolerance of the time step control divided by 4 twice (coupled mode: its time error).
+# Transient scenes: the draft mesh with the tolerance of the time step control divided by 4
+# twice (coupled mode: its time error; the last level is draft at the default tolerance), then
+# the presets.
 TRANSIENT = (
-    Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
     Family("time-tolerance", tuple({**_preset("draft"), "solver.time_tolerance": t} for t in (1.6e-2, 4e-3, 1e-3)),
            "solver.time_tolerance"),
+    Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
 )
 # Minutes on the paper's strips: P3 along the length on the draft cross-section (a quick look).
 SMOKE = (

@@ -167,6 +167,12 @@ def richardson(values: list[float], ratio: float, floor: float = 0.0) -> tuple[f
     return p, f3 - d2 / (ratio ** p - 1.0)
 
 
+def _finest(rows: pd.DataFrame) -> pd.Series:
+    """The run with the most dofs, and of those the smallest time tolerance when a ladder varies it."""
+    keys = ["dofs", *(["solver.time_tolerance"] if "solver.time_tolerance" in rows else [])]
+    return rows.sort_values(keys, ascending=[True, False][:len(keys)], kind="stable").iloc[-1]
+
+
 def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: str, noise: float) -> float:
     """f_converged of the module doc from the converged rows of one element order (NaN without a
     shared level of at least one family of three)."""
@@ -209,7 +215,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
     if good.empty:
         return acc
     top = good[good["mesh.order"] == good["mesh.order"].max()]
-    finest = top.loc[top["dofs"].idxmax()]
+    finest = _finest(top)
     acc.loc[acc["folder"] == finest["folder"], "reference"] = True
     scales = {o: _scale(finest, o) or 1.0 for o in OUTPUTS}
     converged = acc["converged"].astype(bool)
@@ -247,7 +253,7 @@ def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str,
     if good.empty:
         return pd.DataFrame(columns=["scene", "ladder", "output", "value", "method", "finest_folder"])
     top = good[good["mesh.order"] == good["mesh.order"].max()]
-    finest = top.loc[top["dofs"].idxmax()]
+    finest = _finest(top)
     rows = []
     for output in OUTPUTS:
         limit = converged_estimate(top, ladder, output, NOISE * (_scale(finest, output) or 1.0))

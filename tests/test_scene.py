@@ -98,3 +98,11 @@ def test_every_flag_the_driver_passes_is_read_by_the_script(tmp_path):
     read = set(edp["flag"])
     missing = [f for f in args[::2] if f not in read]
     assert not missing, f"flags passed but not read (misspelt?): {missing}"
+
+
+def test_a_preset_drops_its_coarse_load_path_where_the_layers_are_too_thin_for_it():
+    # 25 um layers: standard's 1.25 mm elements are 50 times longer than thick (allowed), its
+    # 2.5 mm path elements 100 times (not): the path is followed on the standard mesh itself
+    thin = resolve({"geometry": {"thickness_top": 2.5e-5, "thickness_bottom": 2.5e-5}, "mesh": {"quality": "standard"}})
+    assert (thin["mesh"]["path_elements_length"], thin["mesh"]["path_elements_width"]) == (0, 0)
+    assert resolve({"mesh": {"quality": "standard"}})["mesh"]["path_elements_length"] == 20

@@ -154,6 +154,10 @@ def _apply_quality(scene: dict[str, Any], raw: dict[str, Any]) -> None:
         if explicit:
             raise SceneError(f"mesh.{explicit[0]}", f"explicit sizes need mesh.quality = 'custom' (it is '{mesh['quality']}')")
         mesh.update(QUALITY[mesh["quality"]])
+        # the preset's load path on a coarser mesh is a saving, not a requirement: a scene whose
+        # layers are too thin for that mesh follows the path on its own mesh
+        if path_mesh_differs(mesh) and _worst_aspect(scene["geometry"], mesh, *path_mesh_counts(mesh))[0] > MAX_ASPECT_RATIO:
+            mesh.update(path_elements_length=0, path_elements_width=0)
 
 
 def _check_consistency(scene: dict[str, Any]) -> None:
@@ -178,16 +182,21 @@ def _check_consistency(scene: dict[str, Any]) -> None:
         raise SceneError("solver.initial_step", f"{s['initial_step']:g} exceeds solver.max_step = {s['max_step']:g}")
 
 
+def _worst_aspect(g: dict[str, Any], mesh: dict[str, Any], along: int, across: int) -> tuple[float, str, str]:
+    """(largest in-plane size over layer thickness, its layer, its direction) of a mesh with
+    `along` x `across` cells in plane and the scene's cells through the layers."""
+    return max((g[direction] / count / (g[f"thickness_{layer}"] / mesh[f"elements_{layer}"]), layer, direction)
+               for layer in ("top", "bottom") for direction, count in (("length", along), ("width", across)))
+
+
 def _check_aspect_ratio(g: dict[str, Any], mesh: dict[str, Any], along: int, across: int, prefix: str) -> None:
     """Elements of a mesh with `along` x `across` cells in plane (keys mesh.<prefix>_length, _width)."""
-    for layer in ("top", "bottom"):
-        h = g[f"thickness_{layer}"] / mesh[f"elements_{layer}"]
-        for direction, size in (("length", g["length"] / along), ("width", g["width"] / across)):
-            if size / h > MAX_ASPECT_RATIO:
-                raise SceneError(f"mesh.{prefix}_{direction}",
-                                 f"elements {size / h:.0f} times longer ({direction}) than thick in the {layer} layer",
-                                 f"keep the aspect ratio below {MAX_ASPECT_RATIO:g}: more elements along the "
-                                 f"{direction} or fewer through the layer")
+    ratio, layer, direction = _worst_aspect(g, mesh, along, across)
+    if ratio > MAX_ASPECT_RATIO:
+        raise SceneError(f"mesh.{prefix}_{direction}",
+                         f"elements {ratio:.0f} times longer ({direction}) than thick in the {layer} layer",
+                         f"keep the aspect ratio below {MAX_ASPECT_RATIO:g}: more elements along the "
+                         f"{direction} or fewer through the layer")
 
 
 def path_mesh_differs(mesh: dict[str, Any]) -> bool:

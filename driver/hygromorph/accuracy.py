@@ -75,6 +75,11 @@ def scene_key(key: str) -> str:
     return key if "." in key else f"mesh.{key}"
 
 
+def ladder_settings(ladder: tuple["Family", ...]) -> list[str]:
+    """The dotted scene keys other than the mesh's that a ladder's levels set, in ladder order."""
+    return list(dict.fromkeys(k for family in ladder for level in family.levels for k in level if "." in k))
+
+
 def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0) -> dict[str, Any]:
     return {"order": order, "elements_length": length, "elements_width": width, "elements_top": layers,
             "elements_bottom": layers, "clamp_grading": grading, "refine": 1}
@@ -126,7 +131,7 @@ def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...],
                   overrides: Iterable[str] = ()) -> tuple[list[Point], list[dict[str, Any]]]:
     """The points (checked) and the table entries {folder, values} of a ladder, in ladder order."""
     overrides = list(overrides)
-    settings = {scene_key(k) for family in ladder for level in family.levels for k in level}
+    settings = ladder_settings(ladder)
     for item in overrides:
         key = item.partition("=")[0].strip()
         if key.startswith("mesh.") or key in settings:
@@ -184,40 +189,49 @@ def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: s
             families.append((ratio, levels))
     if not families:
         return math.nan
-    if len(families) == 1:
-        ratio, levels = families[0]
+
+    def limit(ratio: float, levels: pd.DataFrame) -> float:
         values = [float(v) for v in levels[output].iloc[-3:]]
         extrapolated = richardson(values, ratio, noise)[1]
         return extrapolated if math.isfinite(extrapolated) else values[-1]
+
+    if len(families) == 1:
+        return limit(*families[0])
     shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
     if len(shared) != 1:
         return math.nan
     (base_folder,) = shared
     base = float(families[0][1].set_index("folder").loc[base_folder, output])
-    estimate = base
-    for ratio, levels in families:
-        values = [float(v) for v in levels[output].iloc[-3:]]
-        _, extrapolated = richardson(values, ratio, noise)
-        estimate += (extrapolated if math.isfinite(extrapolated) else values[-1]) - base
-    return estimate
+    return base + sum(limit(ratio, levels) - base for ratio, levels in families)
+
+
+def reference(table: pd.DataFrame, ladder: tuple[Family, ...]) -> tuple[pd.Series, dict[str, float], dict[str, float]] | None:
+    """(finest run, output scales, converged estimates) from the converged runs of the highest
+    element order; None without a converged run."""
+    good = table[table["converged"].astype(bool)] if len(table) else table
+    if good.empty:
+        return None
+    top = good[good["mesh.order"] == good["mesh.order"].max()]
+    finest = _finest(top)
+    scales = {o: _scale(finest, o) or 1.0 for o in OUTPUTS}
+    limits = {o: converged_estimate(top, ladder, o, NOISE * scales[o]) for o in OUTPUTS}
+    return finest, scales, limits
 
 
 def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFrame:
     """Errors against the finest run and by Richardson extrapolation, observed orders (see module doc)."""
     acc = table.copy()
-    good = acc[acc["converged"].astype(bool)] if len(acc) else acc
     for c in ("err_finest", "err_richardson", "err_converged"):
         acc[c] = math.nan
     for output in OUTPUTS:
         for c in ("err_finest_", "err_richardson_", "err_converged_", "order_"):
             acc[c + output] = math.nan
     acc["reference"] = False
-    if good.empty:
+    ref = reference(acc, ladder)
+    if ref is None:
         return acc
-    top = good[good["mesh.order"] == good["mesh.order"].max()]
-    finest = _finest(top)
+    finest, scales, limits = ref
     acc.loc[acc["folder"] == finest["folder"], "reference"] = True
-    scales = {o: _scale(finest, o) or 1.0 for o in OUTPUTS}
     converged = acc["converged"].astype(bool)
     for output in OUTPUTS:
         acc.loc[converged, "err_finest_" + output] = (acc.loc[converged, output] - finest[output]).abs() / scales[output]
@@ -234,8 +248,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
             if math.isfinite(extrapolated):
                 acc.loc[index & converged, "err_richardson_" + output] = (
                     (acc.loc[index & converged, output] - extrapolated).abs() / scales[output])
-    for output in OUTPUTS:
-        limit = converged_estimate(top, ladder, output, NOISE * scales[output])
+    for output, limit in limits.items():
         if math.isfinite(limit):
             acc.loc[converged, "err_converged_" + output] = (acc.loc[converged, output] - limit).abs() / scales[output]
     acc["err_finest"] = acc[["err_finest_" + o for o in OUTPUTS]].max(axis=1, skipna=True)
@@ -249,14 +262,12 @@ def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str,
     """The value each output is measured against: the converged estimate where the ladder gives
     one, else the finest run's value (converged.csv; make accuracy collects these beside the
     regression references)."""
-    good = table[table["converged"].astype(bool)] if len(table) else table
-    if good.empty:
+    ref = reference(table, ladder)
+    if ref is None:
         return pd.DataFrame(columns=["scene", "ladder", "output", "value", "method", "finest_folder"])
-    top = good[good["mesh.order"] == good["mesh.order"].max()]
-    finest = _finest(top)
+    finest, _, limits = ref
     rows = []
-    for output in OUTPUTS:
-        limit = converged_estimate(top, ladder, output, NOISE * (_scale(finest, output) or 1.0))
+    for output, limit in limits.items():
         estimated = math.isfinite(limit)
         rows.append({"scene": scene, "ladder": ladder_name, "output": output,
                      "value": limit if estimated else float(finest[output]),
@@ -342,8 +353,7 @@ def run_accuracy(raw: dict[str, Any], out: Path, ladder: str = "paper", override
         raise SceneError("--ladder", f"unknown ladder {ladder!r}", "one of " + ", ".join(LADDERS))
     points, entries = ladder_points(raw, LADDERS[ladder], overrides)
     prepare_output(out)
-    settings = dict.fromkeys(k for f in LADDERS[ladder] for level in f.levels for k in level if "." in k)
-    keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)], *settings]
+    keys = ["family", "level", *[f"mesh.{k}" for k in ("quality", *MESH_KEYS)], *ladder_settings(LADDERS[ladder])]
     with FolderLock(out):
         write_manifest(out, "accuracy", source or Path(""), keys, entries,
                        {"ladder": ladder, "scene": str(raw.get("name", "")), "overrides": list(overrides)})

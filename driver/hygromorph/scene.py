@@ -15,7 +15,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .schema import (HASH_NEUTRAL_DEFAULTS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
+from .schema import (HASH_NEUTRAL_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
                      SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
@@ -249,7 +249,8 @@ def _check_transient(scene: dict[str, Any]) -> None:
 def scene_hash(scene: dict[str, Any], solver_version: str) -> str:
     """Identity of a resolved scene and the solver version (sorted-key JSON, SHA-256, 16 hex digits)."""
     hashed = {k: dict(v) if isinstance(v, dict) else v for k, v in scene.items() if k not in META_KEYS}
-    for (section, key), default in HASH_NEUTRAL_DEFAULTS.items():
+    for section, key in HASH_NEUTRAL_KEYS:
+        default = SCHEMA[section][key].default
         if section in hashed and hashed[section].get(key, default) == default:
             hashed[section].pop(key, None)
     payload = json.dumps({"scene": hashed, "solver": solver_version}, sort_keys=True, separators=(",", ":"))

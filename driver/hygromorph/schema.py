@@ -181,11 +181,11 @@ QUALITY: dict[str, dict[str, int]] = {
     "standard": {"elements_length": 40, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
     "fine": {"elements_length": 80, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
 }
-# Keys added after runs were first cached whose default reproduces what runs did before: left out
-# of a scene's hash while at that default, so that adding them keeps cached runs valid.
-HASH_NEUTRAL_DEFAULTS: dict[tuple[str, str], Any] = {("mesh", "path_elements_length"): 0,
-                                                     ("mesh", "path_elements_width"): 0,
-                                                     ("solver", "final_max_iterations"): 0}
+# Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
+# before: left out of a scene's hash while at that default, so that adding them keeps cached runs
+# valid.
+HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
+                                                  ("solver", "final_max_iterations"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

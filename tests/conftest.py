@@ -29,6 +29,16 @@ order = 2
 """
 
 
+QUADRATIC_CONSTANT = 100.0  # |du_k+1| <= C |du_k|^2, corrections in thicknesses H
+
+
+def asymptotic_pair(corrections: list[float]) -> tuple[float, float]:
+    """The last pair of successive Newton corrections in the asymptotic regime (|du_k| <= 1e-2 H)."""
+    pairs = [(a, b) for a, b in zip(corrections[:-1], corrections[1:]) if b < a <= 1e-2]
+    assert pairs, f"no Newton iteration in the asymptotic regime: {corrections}"
+    return pairs[-1]
+
+
 def freefem_processes(marker: str) -> list[int]:
     """Pids of the FreeFem++ processes whose command line contains `marker` (e.g. an output folder)."""
     pids = []

@@ -6,7 +6,7 @@ import math
 import pandas as pd
 import pytest
 
-from conftest import run_check
+from conftest import QUADRATIC_CONSTANT, asymptotic_pair, run_check
 from hygromorph.run import run_scene
 from hygromorph.scene import resolve
 
@@ -28,16 +28,6 @@ def test_tangent_matches_finite_differences_of_the_residual(tmp_path, state):
     assert min(errors.values()) < 1e-7
     # central differences: second order until round-off takes over
     assert errors[1e-3] / errors[1e-4] == pytest.approx(100.0, rel=0.2)
-
-
-QUADRATIC_CONSTANT = 100.0  # |du_k+1| <= C |du_k|^2, corrections in thicknesses H
-
-
-def asymptotic_pair(corrections: list[float]) -> tuple[float, float]:
-    """The last pair of successive Newton corrections in the asymptotic regime (|du_k| <= 1e-2 H)."""
-    pairs = [(a, b) for a, b in zip(corrections[:-1], corrections[1:]) if b < a <= 1e-2]
-    assert pairs, f"no Newton iteration in the asymptotic regime: {corrections}"
-    return pairs[-1]
 
 
 def test_newton_converges_quadratically_on_the_bimetal(tmp_path):

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import run_check
+from conftest import QUADRATIC_CONSTANT, run_check
 from hygromorph.run import run_scene
 from hygromorph.scene import resolve
 
@@ -62,6 +62,26 @@ def test_fast_ramp_with_slow_diffusion_converges(step_run):
     summary, _ = step_run
     assert summary["converged"], summary.get("error")
     assert summary["time_steps"] >= 5
+
+
+ROUND_OFF_CORRECTION = 1e-8  # thicknesses H: corrections below this are round-off on these strips
+
+
+def test_coupled_newton_converges_quadratically(step_run):
+    """Each time step's last pair of successive corrections in the asymptotic regime (|du| <=
+    1e-2 H, above round-off) satisfies |du_k+1| <= C |du_k|^2: the monolithic tangent is exact. A
+    tangent with a wrong block converges linearly and fails this (as one did until 16 Dec)."""
+    _, out = step_run
+    log = pd.read_csv(out / "newton.csv")
+    checked = 0
+    for (_, t), rows in log[log["iteration"] > 0].groupby(["step", "t"]):
+        above = [c for c in rows["increment_norm"] if c > ROUND_OFF_CORRECTION]
+        pairs = [(a, b) for a, b in zip(above[:-1], above[1:]) if b < a <= 1e-2]
+        if pairs:
+            a, b = pairs[-1]
+            assert b <= QUADRATIC_CONSTANT * a * a, f"t = {t} s: corrections {list(rows['increment_norm'])}"
+            checked += 1
+    assert checked >= 3, "too few time steps reach the asymptotic regime to tell"
 
 
 def test_water_uptake_through_the_boundary_equals_the_change_of_water_content(step_run):
@@ -232,6 +252,30 @@ def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_di
     late = t > 0.02 * h ** 2 / d_eff
     assert late.sum() > 20
     assert np.max(np.abs(numerical[late] - exact[late])) < 0.01
+
+
+# Undershoot of the interior mu below mu0 after the confined layer's step, as a fraction of the
+# step (measured 16 Dec, first step 0.01 s: 0.59 plain Galerkin, 0.0013 with the stabilisation).
+STEP_OVERSHOOT = 0.01
+
+
+def test_a_step_of_mu_ext_keeps_mu_within_its_bounds_with_the_stabilisation(tmp_path):
+    """After a step of mu_ext with first steps far below one element's diffusion time, mu stays
+    within [mu0, mu_ext] up to STEP_OVERSHOOT of the step with solver.mu_stabilisation = 1; plain
+    Galerkin (the Crank test above) dips by more than half the step."""
+    # the dip comes in the first seconds (h^2 / D_eff = 40 s): 5 s of it
+    scene = resolve({**CONFINED, "solver": {**CONFINED["solver"], "mu_stabilisation": 1.0},
+                     "load": {**CONFINED["load"], "end_time": 5.0}})
+    summary = run_scene(scene, tmp_path, render=False)
+    assert summary["converged"], summary.get("error")
+    history = pd.read_csv(tmp_path / "history.csv")
+    mu0, mu_ext = scene["environment"]["mu0"], scene["load"]["mu_ext"]
+    span = abs(mu_ext - mu0)
+    assert not history[["mu_min", "mu_max"]].isna().any().any()
+    assert history["mu_min"].min() >= min(mu0, mu_ext) - STEP_OVERSHOOT * span
+    assert history["mu_max"].max() <= max(mu0, mu_ext) + STEP_OVERSHOOT * span
+    element = scene["geometry"]["thickness_top"] / scene["mesh"]["elements_top"]
+    assert history["dt"].iloc[0] < 0.1 * element**2 / scene["layers"]["top"]["diffusivity"]
 
 
 def test_quasi_static_mode_writes_a_time_series_too(fig6_both_modes):

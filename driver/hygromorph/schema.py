@@ -151,6 +151,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "through intermediate boundary values of mu before the step is cut (for steps of "
                                  "mu_ext; slow: each intermediate value is a full coupled solve); 0: cut the step",
                                  choices=(0, 1)),
+        "mu_stabilisation": Key(float, 0.0, "", "transient, coupled: weight of the early-time stabilisation of mu "
+                                "(a term (tau / dt) grad(mu - mu_n) . grad q, tau = weight x the free-swelling "
+                                "compliance x (node spacing)^2 / 4, that keeps mu between its bounds when a step is "
+                                "shorter than one element's diffusion time); 0: plain Galerkin", low=0.0, high=100.0),
         "transient_mode": Key(str, "auto", doc="transient: coupled (diffusion and deformation), quasi-static (a "
                               "sequence of steady solves at mu_ext(t), for ramps and steps), or auto (quasi-static "
                               "when the diffusion time h_top^2/D is below 1e-3 of the ramp time)",
@@ -185,7 +189,7 @@ QUALITY: dict[str, dict[str, int]] = {
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
-                                                  ("solver", "final_max_iterations"))
+                                                  ("solver", "final_max_iterations"), ("solver", "mu_stabilisation"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -36,7 +36,7 @@ def test_coupled_tangent_matches_finite_differences_of_both_residuals(tmp_path, 
 
 # A short strip with slow diffusion (h_top^2 / D = 10 s) and a fast ramp of mu_ext (2 s): a sharp
 # boundary layer of mu at early times, then the water diffuses in and the strip bends and twists.
-# (A true step, profile = "step", still stalls in the first step: see the README.)
+# (A true step, profile = "step", on the 50 mm strip is cases/hard/step.toml: an hour at draft.)
 STEP_SCENE = {
     "name": "step-wetting",
     "geometry": {"length": 0.01, "width": 0.002},

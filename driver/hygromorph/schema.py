@@ -147,9 +147,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "also stretch it)", choices=("additive", "corotational")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
-        "boundary_homotopy": Key(int, 0, "", "transient, coupled: 1 retries a time step whose Newton solve fails "
-                                 "through intermediate boundary values of mu before the step is cut (for steps of "
-                                 "mu_ext; slow: each intermediate value is a full coupled solve); 0: cut the step",
+        "boundary_homotopy": Key(int, 0, "", "transient, coupled: 1 takes a jump of mu_ext (profile step) and retries a "
+                                 "time step whose Newton solve fails through intermediate boundary values of mu before "
+                                 "the step is cut (each intermediate value is a full coupled solve); 0: cut the step",
                                  choices=(0, 1)),
         "mu_stabilisation": Key(float, 0.0, "", "transient, coupled: weight of the early-time stabilisation of mu "
                                 "(a term (tau / dt) grad(mu - mu_n) . grad q, tau = weight x the free-swelling "

@@ -123,25 +123,26 @@ def test_transient_run_writes_history_series_and_shape_measures(step_run):
     assert abs(history["tip_uz"].iloc[-1]) > 2e-5
 
 
-# Fig. 6 on a short strip (10 mm x 2 mm, same layers and ramp): Table 1's D makes the diffusion
-# time (1e-3 s) 6e5 times shorter than the ramp, so the coupled solution passes through the
-# steady states that the quasi-static mode computes.
-FIG6_SHORT = ["geometry.length=0.01", "geometry.width=0.002", 'mesh.quality="custom"', "mesh.order=2",
-              "mesh.elements_length=6", "mesh.elements_width=2", "mesh.elements_top=2", "mesh.elements_bottom=1"]
+# Figs. 6 (wetting) and 7 (drying) on a short strip (10 mm x 2 mm, same layers and ramps):
+# Table 1's D makes the diffusion time (1e-3 s) 6e5 times shorter than the ramp, so the coupled
+# solution passes through the steady states that the quasi-static mode computes.
+SHORT_STRIP = ["geometry.length=0.01", "geometry.width=0.002", 'mesh.quality="custom"', "mesh.order=2",
+               "mesh.elements_length=6", "mesh.elements_width=2", "mesh.elements_top=2", "mesh.elements_bottom=1"]
 
 
-@pytest.fixture(scope="module")
-def fig6_both_modes(tmp_path_factory):
+@pytest.fixture(scope="module", params=["fig6", "fig7"])
+def both_modes(request, tmp_path_factory):
     from hygromorph.scene import apply_overrides, load_scene_file
     from conftest import REPO
 
-    raw = load_scene_file(REPO / "cases" / "fig6.toml")
+    raw = load_scene_file(REPO / "cases" / f"{request.param}.toml")
     runs = {}
     for mode in ("coupled", "quasi-static"):
-        scene = resolve(apply_overrides(raw, FIG6_SHORT + [f'solver.transient_mode="{mode}"']))
-        out = tmp_path_factory.mktemp(mode)
+        scene = resolve(apply_overrides(raw, SHORT_STRIP + [f'solver.transient_mode="{mode}"']))
+        out = tmp_path_factory.mktemp(f"{request.param}-{mode}")
         runs[mode] = (run_scene(scene, out, render=False), pd.read_csv(out / "history.csv"))
         runs[mode + " folder"] = out
+        runs["scene"] = scene
     return runs
 
 
@@ -156,17 +157,19 @@ def test_auto_mode_chooses_quasi_static_for_table_1_diffusivity():
     assert mode == "coupled"
 
 
-def test_coupled_fig6_ends_at_the_steady_shape_and_follows_the_quasi_static_path(fig6_both_modes):
-    """The end state of the coupled run is the steady shape at mu_ext = -30 J/mol (the quasi-static
-    run is the steady solver's load path) to 1e-5 of the tip displacement; along the ramp the two
-    agree to 3 %, the error of interpolating the quasi-static path between its load steps."""
-    (coupled, ch), (quasi, qh) = fig6_both_modes["coupled"], fig6_both_modes["quasi-static"]
+def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(both_modes):
+    """The end state of the coupled run is the steady shape at mu_ext (-30 J/mol for Fig. 6, -350
+    for Fig. 7; the quasi-static run is the steady solver's load path) to 1e-5 of the tip
+    displacement; along the ramp the two agree to 3 %, the error of interpolating the
+    quasi-static path between its load steps."""
+    (coupled, ch), (quasi, qh) = both_modes["coupled"], both_modes["quasi-static"]
     assert coupled["converged"] and quasi["converged"]
     assert coupled["transient_mode"] == "coupled" and quasi["transient_mode"] == "quasi-static"
     a, b = np.array(coupled["tip_displacement"]), np.array(quasi["tip_displacement"])
     assert np.linalg.norm(a - b) <= 1e-5 * np.linalg.norm(b)
     for column in ("tip_ux", "tip_uy", "tip_uz"):
-        along = np.interp(ch["t"], qh["t"], qh[column])
+        # the quasi-static path starts from the flat strip at t = 0 (mu_ext = mu0)
+        along = np.interp(ch["t"], np.r_[0.0, qh["t"]], np.r_[0.0, qh[column]])
         assert np.max(np.abs(along - ch[column])) <= 0.03 * np.max(np.abs(qh[column]))
 
 
@@ -278,13 +281,13 @@ def test_a_step_of_mu_ext_keeps_mu_within_its_bounds_with_the_stabilisation(tmp_
     assert history["dt"].iloc[0] < 0.1 * element**2 / scene["layers"]["top"]["diffusivity"]
 
 
-def test_quasi_static_mode_writes_a_time_series_too(fig6_both_modes):
+def test_quasi_static_mode_writes_a_time_series_too(both_modes):
     """Shapes at output.frames states spread over the ramp, with their times and mu_ext, for
     ParaView and for the transient figures."""
-    out = fig6_both_modes["quasi-static folder"]
+    out, load = both_modes["quasi-static folder"], both_modes["scene"]["load"]
     frames = pd.read_csv(out / "series.csv")
     assert len(frames) >= 2 and frames["t"].is_monotonic_increasing
-    assert frames["t"].iloc[-1] == pytest.approx(600.0) and frames["mu_ext"].iloc[-1] == pytest.approx(-30.0)
+    assert frames["t"].iloc[-1] == pytest.approx(load["ramp_time"]) and frames["mu_ext"].iloc[-1] == pytest.approx(load["mu_ext"])
     assert all((out / "series" / f).exists() for f in frames["file"])
     history = pd.read_csv(out / "history.csv")
     assert {"t", "mu_ext", "curvature_k1", "twist"} <= set(history.columns)

@@ -37,8 +37,9 @@ run: setup
 	$(HYGROMORPH) run cases/fig3b.toml --out results/fig3b
 
 # All tests (regression scenes at draft quality, verification checks); never writes references.
+# One pytest worker per core; tests that share a fixture's runs stay on one worker (conftest.py).
 check: setup
-	$(VENV)/bin/pytest -q tests
+	$(VENV)/bin/pytest -q -n auto --dist loadgroup tests
 
 # Regenerates the regression references in tests/references/ (review the diff before committing).
 references: setup

@@ -39,6 +39,36 @@ def asymptotic_pair(corrections: list[float]) -> tuple[float, float]:
     return pairs[-1]
 
 
+def _shared_fixture_names(item: pytest.Item) -> list[str]:
+    """The module- or session-scoped fixtures of this suite (not of pytest or a plugin) an item uses."""
+    names = []
+    for name in item.fixturenames:
+        definitions = item._fixtureinfo.name2fixturedefs.get(name)
+        if definitions and definitions[-1].scope in ("module", "session") and definitions[-1].baseid:
+            names.append(name)
+    return names
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Under pytest-xdist (`make check` runs `-n auto --dist loadgroup`), the tests that share an
+    expensive fixture (the draft runs of the paper's scenes, a transient run) go to one worker, so
+    that each fixture is computed once; the other tests are spread freely."""
+    parent: dict[str, str] = {}
+
+    def root(name: str) -> str:
+        while parent.setdefault(name, name) != name:
+            name = parent[name]
+        return name
+
+    shared = {item.nodeid: _shared_fixture_names(item) for item in items}
+    for names in shared.values():
+        for other in names[1:]:
+            parent[root(other)] = root(names[0])
+    for item in items:
+        if shared[item.nodeid]:
+            item.add_marker(pytest.mark.xdist_group(root(shared[item.nodeid][0])))
+
+
 def freefem_processes(marker: str) -> list[int]:
     """Pids of the FreeFem++ processes whose command line contains `marker` (e.g. an output folder)."""
     pids = []

@@ -49,6 +49,7 @@ def _shared_fixture_names(item: pytest.Item) -> list[str]:
     return names
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items) -> None:
     """Under pytest-xdist (`make check` runs `-n auto --dist loadgroup`), the tests that share an
     expensive fixture (the draft runs of the paper's scenes, a transient run) go to one worker, so

@@ -281,6 +281,32 @@ def test_a_step_of_mu_ext_keeps_mu_within_its_bounds_with_the_stabilisation(tmp_
     assert history["dt"].iloc[0] < 0.1 * element**2 / scene["layers"]["top"]["diffusivity"]
 
 
+# A step of mu_ext on the clamped bending strip (cases/hard/step.toml on the short strip): the
+# exposed faces swell at once, which Newton cannot take from the flat state in one solve.
+STEP_JUMP = {**STEP_SCENE, "name": "step-jump",
+             "load": {"kind": "transient", "profile": "step", "mu_ext": -60.0, "end_time": 0.5},
+             "solver": {"initial_time_step": 0.01, "time_tolerance": 1e-2, "transient_mode": "coupled",
+                        "boundary_homotopy": 1, "mu_stabilisation": 1.0}}
+
+
+def test_a_step_of_mu_ext_on_the_clamped_strip_goes_through_the_boundary_homotopy(tmp_path):
+    """The first step takes the jump through intermediate boundary values (the equations solved
+    at its end are unchanged), every later step converges, and mu stays within [mu0, mu_ext] up
+    to STEP_OVERSHOOT with the stabilisation, with no NaN and det F > 0."""
+    scene = resolve(STEP_JUMP)
+    summary = run_scene(scene, tmp_path, render=False)
+    assert summary["converged"], summary.get("error")
+    assert "homotopy" in (tmp_path / "log.txt").read_text()
+    history = pd.read_csv(tmp_path / "history.csv")
+    assert not history.isna().any().any() and summary["min_det_F"] > 0
+    assert history["mu_ext"].iloc[0] == pytest.approx(MU_EXT) and history["t"].iloc[-1] == pytest.approx(0.5)
+    span = abs(MU_EXT - MU0)
+    assert history["mu_min"].min() >= MU0 - STEP_OVERSHOOT * span
+    assert history["mu_max"].max() <= MU_EXT + STEP_OVERSHOOT * span
+    # the faces swelled at once: the strip has bent in the first step already
+    assert abs(history["tip_uz"].iloc[0]) > 1e-5
+
+
 def test_quasi_static_mode_writes_a_time_series_too(both_modes):
     """Shapes at output.frames states spread over the ramp, with their times and mu_ext, for
     ParaView and for the transient figures."""

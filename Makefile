@@ -7,8 +7,10 @@ HYGROMORPH := $(VENV)/bin/hygromorph
 # Debian's FreeFEM looks for plugins in the wrong place (MODEL.md); the driver sets these too.
 export FF_LOADPATH := /usr/lib/freefem++
 export FF_INCLUDEPATH := $(CURDIR)/edp
-# FreeFEM and its plugins; the system libraries the gmsh wheel links (import gmsh fails without)
-APT_PACKAGES := freefem++ libfreefem++ libglu1-mesa libgl1 libxrender1 libxcursor1 libxft2 \
+# FreeFEM and its plugins; OpenBLAS (single-threaded) for MUMPS's dense kernels instead of the
+# reference BLAS (factorisations 2.2 times faster on the draft strip); the system libraries the
+# gmsh wheel links (import gmsh fails without)
+APT_PACKAGES := freefem++ libfreefem++ libopenblas0-serial libglu1-mesa libgl1 libxrender1 libxcursor1 libxft2 \
                 libxinerama1 libfontconfig1
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -39,7 +41,7 @@ run: setup
 # All tests (regression scenes at draft quality, verification checks); never writes references.
 # One pytest worker per core; tests that share a fixture's runs stay on one worker (conftest.py).
 check: setup
-	$(VENV)/bin/pytest -q -n auto --dist loadgroup tests
+	$(VENV)/bin/pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=15 tests
 
 # Regenerates the regression references in tests/references/ (review the diff before committing).
 references: setup

@@ -42,10 +42,12 @@ def asymptotic_pair(corrections: list[float]) -> tuple[float, float]:
 def _shared_fixture_names(item: pytest.Item) -> list[str]:
     """The module- or session-scoped fixtures of this suite (not of pytest or a plugin) an item uses."""
     names = []
+    params = item.callspec.params if hasattr(item, "callspec") else {}
     for name in item.fixturenames:
         definitions = item._fixtureinfo.name2fixturedefs.get(name)
         if definitions and definitions[-1].scope in ("module", "session") and definitions[-1].baseid:
-            names.append(name)
+            # each parameter of a parametrised fixture is a run of its own
+            names.append(f"{name}[{params[name]}]" if name in params else name)
     return names
 
 
@@ -53,7 +55,9 @@ def _shared_fixture_names(item: pytest.Item) -> list[str]:
 def pytest_collection_modifyitems(config, items) -> None:
     """Under pytest-xdist (`make check` runs `-n auto --dist loadgroup`), the tests that share an
     expensive fixture (the draft runs of the paper's scenes, a transient run) go to one worker, so
-    that each fixture is computed once; the other tests are spread freely."""
+    that each fixture is computed once; the other tests are spread freely. The units of work
+    (a group, or a test on its own) are queued longest first by their `cost` marks (measured CPU
+    seconds), so that no long unit is left for the end while the other worker idles."""
     parent: dict[str, str] = {}
 
     def root(name: str) -> str:
@@ -65,9 +69,17 @@ def pytest_collection_modifyitems(config, items) -> None:
     for names in shared.values():
         for other in names[1:]:
             parent[root(other)] = root(names[0])
+    unit = {}
     for item in items:
-        if shared[item.nodeid]:
-            item.add_marker(pytest.mark.xdist_group(root(shared[item.nodeid][0])))
+        names = shared[item.nodeid]
+        unit[item.nodeid] = root(names[0]) if names else item.nodeid
+        if names:
+            item.add_marker(pytest.mark.xdist_group(unit[item.nodeid]))
+    cost: dict[str, float] = {}
+    for item in items:
+        mark = item.get_closest_marker("cost")
+        cost[unit[item.nodeid]] = max(cost.get(unit[item.nodeid], 0.0), mark.args[0] if mark else 0.0)
+    items.sort(key=lambda item: -cost[unit[item.nodeid]])  # stable: collection order within a cost
 
 
 def freefem_processes(marker: str) -> list[int]:

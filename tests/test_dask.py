@@ -42,6 +42,7 @@ def cluster():
         yield cluster
 
 
+@pytest.mark.cost(50)  # CPU s of the module's cluster tests (16 Dec)
 def test_dask_sweep_runs_on_the_workers_and_gives_the_table_of_a_local_sweep(cluster, tmp_path):
     sweep = write_sweep(tmp_path, SWEEP)
     on_dask = hygromorph("sweep", str(sweep), "--out", str(tmp_path / "dask"), "--dask", cluster.scheduler_address,

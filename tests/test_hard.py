@@ -14,6 +14,8 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
+pytestmark = pytest.mark.cost(300)  # CPU s of the seven draft runs (16 Dec): queued early under xdist
+
 # The hard cases that take under a minute of CPU at draft (14 Dec 2026): a 20 um thin strip rolling
 # 2.3 turns on elements 25 times longer than its layers; the thickness ratios 1:10 and 10:1; the
 # clamp-driven barrel of a 10 mm wide strip; a strip as narrow as it is thick, coiling 3.9 turns;

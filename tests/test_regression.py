@@ -8,9 +8,13 @@ from __future__ import annotations
 import json
 
 import pandas as pd
+import pytest
 
 from conftest import REFERENCES
 from hygromorph.regression import compare, diff_table
+
+pytestmark = pytest.mark.cost(450)  # CPU s of the eight draft runs (16 Dec): queued first under xdist
+
 
 
 def test_every_scene_converges(steady_draft):

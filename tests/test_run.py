@@ -120,6 +120,7 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_anything_runs(tm
     assert "cannot create the output folder" in proc.stderr and "--out" in proc.stderr
 
 
+@pytest.mark.cost(66)  # CPU s (16 Dec), for the order of make check's queue
 def test_a_load_path_on_a_coarser_mesh_ends_at_the_same_shape_as_the_path_on_the_mesh_itself(tmp_path):
     # the full-load Newton solve on the 12 x 4 mesh starts from the 6 x 2 path's interpolated
     # solution; both runs converge to 1e-9, so they find the same discrete equilibrium. With one

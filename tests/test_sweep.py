@@ -224,6 +224,7 @@ def test_table_command_rebuilds_an_identical_table(swept):
 
 
 
+@pytest.mark.cost(70)  # CPU s (16 Dec), for the order of make check's queue
 def test_sigterm_stops_a_sweep_cleanly_and_rerunning_resumes_it(tmp_path):
     """SIGTERM while the second point's FreeFEM runs: it is killed, the first point is kept, the rerun completes."""
     sweep = write_sweep(tmp_path, 'base = "bend.toml"\n[vary]\n"layers.top.fiber_angle" = [0.0, 45.0, 90.0]\n')

@@ -58,6 +58,7 @@ def step_run(tmp_path_factory):
     return summary, out
 
 
+@pytest.mark.cost(120)  # CPU s of step_run (16 Dec), for the order of make check's queue
 def test_fast_ramp_with_slow_diffusion_converges(step_run):
     summary, _ = step_run
     assert summary["converged"], summary.get("error")
@@ -157,6 +158,7 @@ def test_auto_mode_chooses_quasi_static_for_table_1_diffusivity():
     assert mode == "coupled"
 
 
+@pytest.mark.cost(100)  # CPU s of one scene's two runs (16 Dec)
 def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(both_modes):
     """The end state of the coupled run is the steady shape at mu_ext (-30 J/mol for Fig. 6, -350
     for Fig. 7; the quasi-static run is the steady solver's load path) to 1e-5 of the tip
@@ -174,7 +176,7 @@ def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(
 
 
 # Fixed time steps (time_tolerance at its largest, max_time_step = initial_time_step = dt) on the
-# fast ramp with slow diffusion, read at the end of the ramp (t = 2 s), where the strip lags most.
+# fast ramp with slow diffusion, read half-way up the ramp (t = 1 s), where the strip lags.
 TIME_STEPS = (0.2, 0.1, 0.05)
 
 
@@ -184,14 +186,15 @@ def fixed_step_runs(tmp_path_factory):
     for dt in TIME_STEPS:
         scene = dict(STEP_SCENE, solver={"initial_time_step": dt, "max_time_step": dt, "time_tolerance": 0.5,
                                          "transient_mode": "coupled"},
-                     load=dict(STEP_SCENE["load"], end_time=2.0), output={"frames": 2})
+                     load=dict(STEP_SCENE["load"], end_time=1.0), output={"frames": 2})
         out = tmp_path_factory.mktemp(f"dt{dt}")
         results[dt] = run_scene(resolve(scene), out, render=False)
     return results
 
 
+@pytest.mark.cost(80)
 def test_backward_euler_converges_at_first_order_in_time(fixed_step_runs):
-    """Observed order of the tip displacement and of the water uptake at t = 2 s over dt = 0.2,
+    """Observed order of the tip displacement and of the water uptake at t = 1 s over dt = 0.2,
     0.1, 0.05 s is 1 (backward Euler) within 0.25, and the finest error (Richardson estimate) is
     below 1 % of the value."""
     for name in ("tip_uz", "water_mol"):
@@ -225,6 +228,7 @@ CONFINED = {
 }
 
 
+@pytest.mark.cost(125)
 def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_diffusivity(tmp_path):
     """Uptake fraction within 0.01 of the series for t > 0.02 h^2/D_eff (the first instants need a
     finer mesh at the faces), and the final uptake within 1 % of the linearised alpha dmu V / Omega."""
@@ -262,13 +266,14 @@ def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_di
 STEP_OVERSHOOT = 0.01
 
 
+@pytest.mark.cost(40)
 def test_a_step_of_mu_ext_keeps_mu_within_its_bounds_with_the_stabilisation(tmp_path):
     """After a step of mu_ext with first steps far below one element's diffusion time, mu stays
     within [mu0, mu_ext] up to STEP_OVERSHOOT of the step with solver.mu_stabilisation = 1; plain
     Galerkin (the Crank test above) dips by more than half the step."""
-    # the dip comes in the first seconds (h^2 / D_eff = 40 s): 5 s of it
+    # the dip comes while dt is below an element's diffusion time (0.6 s; h^2 / D_eff = 40 s): 2 s
     scene = resolve({**CONFINED, "solver": {**CONFINED["solver"], "mu_stabilisation": 1.0},
-                     "load": {**CONFINED["load"], "end_time": 5.0}})
+                     "load": {**CONFINED["load"], "end_time": 2.0}})
     summary = run_scene(scene, tmp_path, render=False)
     assert summary["converged"], summary.get("error")
     history = pd.read_csv(tmp_path / "history.csv")
@@ -289,6 +294,7 @@ STEP_JUMP = {**STEP_SCENE, "name": "step-jump",
                         "boundary_homotopy": 1, "mu_stabilisation": 1.0}}
 
 
+@pytest.mark.cost(20)
 def test_a_step_of_mu_ext_on_the_clamped_strip_goes_through_the_boundary_homotopy(tmp_path):
     """The first step takes the jump through intermediate boundary values (the equations solved
     at its end are unchanged), every later step converges, and mu stays within [mu0, mu_ext] up

@@ -69,16 +69,15 @@ def pytest_collection_modifyitems(config, items) -> None:
     for names in shared.values():
         for other in names[1:]:
             parent[root(other)] = root(names[0])
-    unit = {}
-    for item in items:
-        names = shared[item.nodeid]
-        unit[item.nodeid] = root(names[0]) if names else item.nodeid
-        if names:
-            item.add_marker(pytest.mark.xdist_group(unit[item.nodeid]))
+    unit: dict[str, str] = {}
     cost: dict[str, float] = {}
     for item in items:
+        names = shared[item.nodeid]
+        unit[item.nodeid] = key = root(names[0]) if names else item.nodeid
+        if names:
+            item.add_marker(pytest.mark.xdist_group(key))
         mark = item.get_closest_marker("cost")
-        cost[unit[item.nodeid]] = max(cost.get(unit[item.nodeid], 0.0), mark.args[0] if mark else 0.0)
+        cost[key] = max(cost.get(key, 0.0), mark.args[0] if mark else 0.0)
     items.sort(key=lambda item: -cost[unit[item.nodeid]])  # stable: collection order within a cost
 
 

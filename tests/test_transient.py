@@ -143,7 +143,7 @@ def both_modes(request, tmp_path_factory):
         out = tmp_path_factory.mktemp(f"{request.param}-{mode}")
         runs[mode] = (run_scene(scene, out, render=False), pd.read_csv(out / "history.csv"))
         runs[mode + " folder"] = out
-        runs["scene"] = scene
+    runs["scene"] = scene  # the load is the same in both modes
     return runs
 
 

@@ -130,9 +130,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "increment_tolerance": Key(float, 1e-6, "", "final Newton: largest last correction of the displacement, "
                                    "relative to the largest displacement", low=1e-12, high=1e-2),
         "max_iterations": Key(int, 15, "", "Newton iterations per load step before the step is cut", low=1, high=200),
-        "final_max_iterations": Key(int, 0, "", "nested runs: Newton iterations of the full-load solve on the final "
-                                    "discretisation before the load path is taken up there (0: max_iterations)",
-                                    low=0, high=200),
+        "final_max_iterations": Key(int, 30, "", "nested runs: Newton iterations of the full-load solve on the final "
+                                    "discretisation before the load path is taken up there (0: max_iterations); "
+                                    "more than a load step's, since the path it saves costs more", low=0, high=200),
         "initial_step": Key(float, 0.01, "", "first load increment (fraction of the load)", low=1e-6, high=1.0),
         "min_step": Key(float, 1e-4, "", "smallest load increment before the run gives up", low=1e-9, high=1.0),
         "max_step": Key(float, 0.5, "", "largest load increment", low=1e-6, high=1.0),

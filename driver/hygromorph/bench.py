@@ -90,6 +90,11 @@ GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1
 # its own (Newton iterations on each reported separately).
 NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
                for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
+# The fine preset of the same scenes (twice standard's elements along the length, the same path):
+# whether the full-load iterations on the final mesh grow with it. Not in the paper ladder (about
+# an hour on this machine).
+FINE = tuple(Level(scene, 3, 80, 4, 1, path=(20, 2), tag="fine")
+             for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # Modified Newton (solver.chord = 1: keep the factorisation while the residual falls fast) beside
 # the same levels with a new tangent every iteration.
 CHORD = (Level("fig3b", 3, 40, 4, 1, overrides=("solver.chord=1",), tag="chord"),
@@ -104,7 +109,7 @@ LADDER: tuple[Level, ...] = (
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
                             Level("fig3a", 2, 40, 4, 1, overrides=GENTLE, tag="gentle"))
-LADDERS = {"paper": LADDER, "quick": QUICK}
+LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "fine": FINE}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
            "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "cpu_s", "wall_s",

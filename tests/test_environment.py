@@ -218,14 +218,17 @@ def _kept_what_was_computed(out: Path) -> dict:
     return summary
 
 
-def test_sigterm_mid_run_keeps_the_history_and_says_interrupted(tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_mid_run_keeps_the_history_and_says_interrupted(tmp_path, stop):
+    # SIGINT is what Ctrl-C sends to the whole foreground group; here it reaches the driver only,
+    # which must stop FreeFEM itself.
     proc, out = _run_until_first_step(tmp_path)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(stop)
     _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert proc.returncode == 128 + stop, stderr
     line = one_error_line(stderr)
-    assert "interrupted by SIGTERM" in line and "log.txt" in line
-    assert _kept_what_was_computed(out)["error"] == "interrupted by SIGTERM"
+    assert f"interrupted by {stop.name}" in line and "log.txt" in line
+    assert _kept_what_was_computed(out)["error"] == f"interrupted by {stop.name}"
 
 
 def test_a_freefem_crash_keeps_the_history_and_is_named(tmp_path):

@@ -37,13 +37,27 @@ def test_level_row_measures_the_final_level_of_a_nested_run(tmp_path):
     assert level_row(Level("fig3a", 2, 40, 4, 1), tmp_path / "missing") is None
 
 
+def _levels(rows: list[tuple[str, str, bool, float, float]]) -> pd.DataFrame:
+    return pd.DataFrame([{"case": case, "quality": quality, "converged": converged, "tip_ux_m": ux, "tip_uy_m": 0.0,
+                          "tip_uz_m": 1.0, "turns": turns, "moved": math.nan, "turns_moved": math.nan}
+                         for case, quality, converged, ux, turns in rows])
+
+
 def test_moved_is_the_tip_distance_to_the_finest_level_relative_to_its_size():
-    table = pd.DataFrame([
-        {"case": "a", "quality": "draft", "converged": True, "tip_ux_m": 0.0, "tip_uy_m": 0.0, "tip_uz_m": 1.1, "moved": math.nan},
-        {"case": "a", "quality": "standard", "converged": True, "tip_ux_m": 0.0, "tip_uy_m": 0.0, "tip_uz_m": 1.0, "moved": math.nan},
-        {"case": "b", "quality": "draft", "converged": True, "tip_ux_m": 1.0, "tip_uy_m": 0.0, "tip_uz_m": 0.0, "moved": math.nan},
-        {"case": "b", "quality": "standard", "converged": False, "tip_ux_m": 9.0, "tip_uy_m": 0.0, "tip_uz_m": 0.0, "moved": math.nan},
-    ])
+    table = _levels([("a", "draft", True, 0.0, 2.0), ("a", "standard", True, 0.0, 2.0),
+                     ("b", "draft", True, 1.0, 2.0), ("b", "standard", False, 9.0, 2.0)])
+    table.loc[0, "tip_uz_m"] = 1.1
     out = moved(table, ["draft", "standard"]).set_index(["case", "quality"])["moved"]
     assert out[("a", "draft")] == pytest.approx(0.1) and math.isnan(out[("a", "standard")])
     assert math.isnan(out[("b", "draft")])  # against a finer level that did not converge: unknown
+
+
+def test_a_coil_whose_tip_stays_but_whose_turns_change_has_moved():
+    # drying-strong on 16 Dec: the tip moved 9 % between draft and standard, the turns 7.3 -> 10.3.
+    table = _levels([("coil", "draft", True, 0.0, 7.3), ("coil", "standard", True, 0.0, 10.3),
+                     ("flat", "draft", True, 0.0, 0.01), ("flat", "standard", True, 0.0, 0.02)])
+    out = moved(table, ["draft", "standard"]).set_index(["case", "quality"])
+    assert out.loc[("coil", "draft"), "moved"] == 0.0
+    assert out.loc[("coil", "draft"), "turns_moved"] == pytest.approx(3.0 / 10.3)
+    # below one turn the difference is taken in turns: a barrel's 0.01 -> 0.02 is not a 50 % move
+    assert out.loc[("flat", "draft"), "turns_moved"] == pytest.approx(0.01)

@@ -9,8 +9,10 @@ computed twice. Writes hard.csv, one row per case and level:
   steps (load or time steps accepted), rejected_steps, newton_iterations, wall_s,
   tip_ux_m, tip_uy_m, tip_uz_m, turns, warnings, error,
   moved (|tip - tip of the finest level| / |tip of the finest level|, on the coarser levels),
-  move_tolerance (MOVE_TOLERANCE), folder. Exit code 1 when a case does not converge or moves
-  more than its tolerance.
+  turns_moved (|turns - turns of the finest level| / max(turns of the finest level, 1): a coil
+  can end with its tip in place and a different number of turns), move_tolerance
+  (MOVE_TOLERANCE, for both), folder. Exit code 1 when a case does not converge or moves more
+  than its tolerance.
 """
 from __future__ import annotations
 
@@ -31,7 +33,8 @@ from .sweep import FolderLock, Point, ProgressLine, plan, run_points, write_csv
 REPO = Path(__file__).resolve().parents[2]
 HARD = REPO / "cases" / "hard"
 COLUMNS = ("case", "quality", "kind", "converged", "steps", "rejected_steps", "newton_iterations", "wall_s",
-           "tip_ux_m", "tip_uy_m", "tip_uz_m", "turns", "moved", "move_tolerance", "warnings", "error", "folder")
+           "tip_ux_m", "tip_uy_m", "tip_uz_m", "turns", "moved", "turns_moved", "move_tolerance", "warnings", "error",
+           "folder")
 # How far the tip may move between two mesh levels (relative to the finer level's |tip|), stated
 # before the runs: 10 %, and 30 % for the clamp-driven barrels (fig3c's draft tip is 20 % off
 # its fine value: the clamp's stiff zone converges slowest) and the coils past 4 turns, where
@@ -74,13 +77,14 @@ def case_row(case: str, quality: str, point: Point, folder: Path) -> dict[str, A
         "steps": int(steps or 0), "rejected_steps": int(summary.get("rejected_steps", 0) or 0),
         "newton_iterations": int(summary.get("newton_iterations", 0) or 0), "wall_s": summary.get("wall_s", math.nan),
         "tip_ux_m": tip[0], "tip_uy_m": tip[1], "tip_uz_m": tip[2], "turns": summary.get("turns", math.nan),
-        "moved": math.nan, "move_tolerance": MOVE_TOLERANCE.get(case, math.nan),
+        "moved": math.nan, "turns_moved": math.nan, "move_tolerance": MOVE_TOLERANCE.get(case, math.nan),
         "warnings": "; ".join(summary.get("warnings", [])), "error": summary.get("error") or "", "folder": folder.name,
     }
 
 
 def moved(table: pd.DataFrame, qualities: list[str]) -> pd.DataFrame:
-    """Fills `moved`: each coarser level's tip distance to the finest level of the same case."""
+    """Fills `moved` and `turns_moved`: each coarser level's tip distance and difference in turns
+    to the finest level of the same case."""
     tips = ["tip_ux_m", "tip_uy_m", "tip_uz_m"]
     for case, rows in table.groupby("case"):
         finest = rows[rows["quality"] == qualities[-1]]
@@ -88,9 +92,11 @@ def moved(table: pd.DataFrame, qualities: list[str]) -> pd.DataFrame:
             continue
         ref = finest[tips].to_numpy(float)[0]
         scale = max(float((ref ** 2).sum() ** 0.5), 1e-12)
+        ref_turns = float(finest["turns"].iloc[0])
         for index, row in rows.iterrows():
             if row["quality"] != qualities[-1] and row["converged"]:
                 table.loc[index, "moved"] = float(((row[tips].to_numpy(float) - ref) ** 2).sum() ** 0.5) / scale
+                table.loc[index, "turns_moved"] = abs(float(row["turns"]) - ref_turns) / max(abs(ref_turns), 1.0)
     return table
 
 
@@ -133,10 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     with pd.option_context("display.width", 200, "display.max_colwidth", 60):
         print(table.drop(columns=["warnings"]).to_string(index=False))
     print(f"table: {Path(args.out) / 'hard.csv'}")
-    too_far = table[table["moved"] > table["move_tolerance"]]
+    too_far = table[(table["moved"] > table["move_tolerance"]) | (table["turns_moved"] > table["move_tolerance"])]
     for _, row in too_far.iterrows():
-        print(f"hygromorph hard: {row['case']} ({row['quality']}) moved {row['moved']:.3g} between mesh levels, "
-              f"more than its tolerance {row['move_tolerance']}", file=sys.stderr)
+        print(f"hygromorph hard: {row['case']} ({row['quality']}) moved {row['moved']:.3g} (tip) and "
+              f"{row['turns_moved']:.3g} (turns) between mesh levels; its tolerance is {row['move_tolerance']}",
+              file=sys.stderr)
     return 0 if table["converged"].all() and too_far.empty else 1
 
 

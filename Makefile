@@ -67,9 +67,10 @@ accuracy: setup
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
-# not a test: about 45 CPU minutes on 14 Dec, the 459k-dof level 10 of them (README); one run at a time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard
-# preset of the eight steady paper scenes, LADDER=fine their fine preset. A LADDER other than the full
-# one writes bench/LADDER/.
+# not a test: about 45 CPU minutes on 14 Dec, the 459k-dof level 10 of them (README); one run at a
+# time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard preset of the
+# eight steady paper scenes; LADDER=fine: their fine preset. A LADDER other than the full one
+# writes bench/LADDER/.
 .PHONY: bench
 bench: setup
 	$(VENV)/bin/python -m hygromorph.bench --out bench$(if $(LADDER),/$(LADDER)) $(if $(LADDER),--ladder $(LADDER))

@@ -188,8 +188,9 @@ QUALITY: dict[str, dict[str, int]] = {
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.
+# (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30.)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
-                                                  ("solver", "final_max_iterations"), ("solver", "mu_stabilisation"))
+                                                  ("solver", "mu_stabilisation"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -133,6 +133,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "final_max_iterations": Key(int, 30, "", "nested runs: Newton iterations of the full-load solve on the final "
                                     "discretisation before the load path is taken up there (0: max_iterations); "
                                     "more than a load step's, since the path it saves costs more", low=0, high=200),
+        "final_stall_iterations": Key(int, 10, "", "nested runs: the full-load solve on the final discretisation "
+                                      "stops once its best residual has not halved in this many iterations "
+                                      "(0: never)", low=0, high=200),
         "initial_step": Key(float, 0.01, "", "first load increment (fraction of the load)", low=1e-6, high=1.0),
         "min_step": Key(float, 1e-4, "", "smallest load increment before the run gives up", low=1e-9, high=1.0),
         "max_step": Key(float, 0.5, "", "largest load increment", low=1e-6, high=1.0),

@@ -60,6 +60,20 @@ def test_swelling_potential_derivative_matches_finite_differences(checks):
     assert rows["error"].max() < 1e-7
 
 
+def test_the_field_law_of_the_coupled_solver_equals_the_scalar_law(checks):
+    """The active law on quadrature-point fields (array arithmetic, the coupled solver's path)
+    gives the scalar law's target stretches, moduli and beta to the accuracy of the two root
+    solves of (3.7) (each to |mu(L) - mu| <= 1e-12 RT, which moves sigma1 by up to ~1e-11
+    relative), and mu-derivatives equal to central differences of the scalar law (step 1e-4 RT:
+    truncation ~1e-7)."""
+    rows = checks[checks["check"] == "field_law"]
+    assert set(rows["mu"]) == set(MU)
+    values, derivatives = rows[~rows["i"].between(5, 8)], rows[rows["i"].between(5, 8)]
+    assert len(values) and len(derivatives)
+    assert values["error"].max() < 1e-10
+    assert derivatives["error"].max() < 1e-5
+
+
 def test_the_moduli_check_catches_the_missing_factor_4_of_printed_B1(tmp_path):
     """With the fiber term of (B.1) as printed (no factor 4), the same check fails by far."""
     run_check("checks/constitutive_fd.edp", ["-hm_check_mu", "-100", "-hm_check_angle", "30", "-hm_check_beta_factor", "0.25",

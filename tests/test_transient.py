@@ -58,7 +58,7 @@ def step_run(tmp_path_factory):
     return summary, out
 
 
-@pytest.mark.cost(120)  # CPU s of step_run (16 Dec), for the order of make check's queue
+@pytest.mark.cost(45)  # CPU s of step_run (16 Dec, array-arithmetic law), for the order of make check's queue
 def test_fast_ramp_with_slow_diffusion_converges(step_run):
     summary, _ = step_run
     assert summary["converged"], summary.get("error")
@@ -158,7 +158,7 @@ def test_auto_mode_chooses_quasi_static_for_table_1_diffusivity():
     assert mode == "coupled"
 
 
-@pytest.mark.cost(100)  # CPU s of one scene's two runs (16 Dec)
+@pytest.mark.cost(50)  # CPU s of one scene's two runs (16 Dec, array-arithmetic law)
 def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(both_modes):
     """The end state of the coupled run is the steady shape at mu_ext (-30 J/mol for Fig. 6, -350
     for Fig. 7; the quasi-static run is the steady solver's load path) to 1e-5 of the tip
@@ -192,7 +192,7 @@ def fixed_step_runs(tmp_path_factory):
     return results
 
 
-@pytest.mark.cost(80)
+@pytest.mark.cost(31)
 def test_backward_euler_converges_at_first_order_in_time(fixed_step_runs):
     """Observed order of the tip displacement and of the water uptake at t = 1 s over dt = 0.2,
     0.1, 0.05 s is 1 (backward Euler) within 0.25, and the finest error (Richardson estimate) is
@@ -228,7 +228,7 @@ CONFINED = {
 }
 
 
-@pytest.mark.cost(125)
+@pytest.mark.cost(58)
 def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_diffusivity(tmp_path):
     """Uptake fraction within 0.01 of the series for t > 0.02 h^2/D_eff (the first instants need a
     finer mesh at the faces), and the final uptake within 1 % of the linearised alpha dmu V / Omega."""
@@ -266,7 +266,7 @@ def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_di
 STEP_OVERSHOOT = 0.01
 
 
-@pytest.mark.cost(40)
+@pytest.mark.cost(18)
 def test_a_step_of_mu_ext_keeps_mu_within_its_bounds_with_the_stabilisation(tmp_path):
     """After a step of mu_ext with first steps far below one element's diffusion time, mu stays
     within [mu0, mu_ext] up to STEP_OVERSHOOT of the step with solver.mu_stabilisation = 1; plain
@@ -294,7 +294,7 @@ STEP_JUMP = {**STEP_SCENE, "name": "step-jump",
                         "boundary_homotopy": 1, "mu_stabilisation": 1.0}}
 
 
-@pytest.mark.cost(20)
+@pytest.mark.cost(7)
 def test_a_step_of_mu_ext_on_the_clamped_strip_goes_through_the_boundary_homotopy(tmp_path):
     """The first step takes the jump through intermediate boundary values (the equations solved
     at its end are unchanged), every later step converges, and mu stays within [mu0, mu_ext] up

@@ -69,7 +69,8 @@ accuracy: setup
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
 # not a test: about 45 CPU minutes on 14 Dec, the 459k-dof level 10 of them (README); one run at a
 # time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard preset of the
-# eight steady paper scenes; LADDER=fine: their fine preset. A LADDER other than the full one
+# eight steady paper scenes; LADDER=fine: their fine preset; LADDER=large: the levels of 60k dofs
+# and more (assembly against factorisation). A LADDER other than the full one
 # writes bench/LADDER/.
 .PHONY: bench
 bench: setup

@@ -53,7 +53,8 @@ def test_moved_is_the_tip_distance_to_the_finest_level_relative_to_its_size():
 
 
 def test_a_coil_whose_tip_stays_but_whose_turns_change_has_moved():
-    # drying-strong on 16 Dec: the tip moved 9 % between draft and standard, the turns 7.3 -> 10.3.
+    # drying-strong on its former 50 mm strip (16 Dec): the tip moved 9 % between draft and
+    # standard, the turns 7.3 -> 10.3.
     table = _levels([("coil", "draft", True, 0.0, 7.3), ("coil", "standard", True, 0.0, 10.3),
                      ("flat", "draft", True, 0.0, 0.01), ("flat", "standard", True, 0.0, 0.02)])
     out = moved(table, ["draft", "standard"]).set_index(["case", "quality"])

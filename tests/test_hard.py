@@ -1,9 +1,10 @@
 """Hard cases stay numerically stable: they converge, with finite outputs, and say what they did.
 
-The cases are the scenes of cases/hard/ at draft quality. `make check` runs the ones that take
-well under a minute (IN_CHECK); `make hard` runs every case at draft and standard quality and
-fails when one does not converge or moves between the two levels by more than its tolerance
-(hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in the README.
+The cases are the scenes of cases/hard/ at draft quality. `make check` runs the steady and
+target ones and the quasi-static transient one (IN_CHECK); `make hard` runs every case at draft
+and standard quality and fails when one does not converge or moves between the two levels by
+more than its tolerance (hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in
+the README.
 """
 from __future__ import annotations
 
@@ -14,14 +15,14 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-pytestmark = pytest.mark.cost(300)  # CPU s of the seven draft runs (16 Dec): queued early under xdist
+pytestmark = pytest.mark.cost(650)  # CPU s of the twelve draft runs (16 Dec): queued first under xdist
 
-# The hard cases that take under a minute of CPU at draft (14 Dec 2026): a 20 um thin strip rolling
-# 2.3 turns on elements 25 times longer than its layers; the thickness ratios 1:10 and 10:1; the
-# clamp-driven barrel of a 10 mm wide strip; a strip as narrow as it is thick, coiling 3.9 turns;
-# gamma = 2; a passive layer 10 times stiffer. The others (1-3 min each) are left to `make hard`
-# to keep make check within its 15-minute budget.
-IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff")
+# Every hard case but the two coupled transient ones (`step` and `diffusion-slow`: 283 and 214
+# coupled Newton iterations at draft, 10-20 minutes each, left to `make hard`): the thin, narrow
+# and long strips, the thickness ratios, the wide barrel, strong anisotropy, drying and wetting,
+# the stiff and soft passive layers, and the ramp 100 times faster than Fig. 6 (quasi-static).
+IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
+            "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
 
 
 @pytest.fixture(scope="module")
@@ -65,3 +66,17 @@ def test_the_thin_strip_rolls_its_predicted_turns(hard_draft):
     assert table.loc["thin", "turns"] == pytest.approx(2.34, abs=0.05)
     assert "self-overlap" in table.loc["thin", "warnings"]
 
+
+
+def test_the_long_roll_passes_through_itself_and_says_so(hard_draft):
+    # Fig. 3(a)'s target on a strip twice as long: twice its 2.34 turns (4.7; draft's 4 elements
+    # per turn reach 4.2, standard 4.67), and the turns overlap, which the summary reports.
+    table, _ = hard_draft
+    assert table.loc["roll-long", "turns"] > 4.0
+    assert "self-overlap" in table.loc["roll-long", "warnings"]
+
+
+def test_the_fast_ramp_goes_quasi_static_since_diffusion_is_still_much_faster(hard_draft):
+    # 6 s ramp against a 1 ms diffusion time through the active layer: auto mode's choice.
+    table, _ = hard_draft
+    assert table.loc["ramp-fast", "kind"] == "transient quasi-static"

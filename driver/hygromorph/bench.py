@@ -109,7 +109,14 @@ LADDER: tuple[Level, ...] = (
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
                             Level("fig3a", 2, 40, 4, 1, overrides=GENTLE, tag="gentle"))
-LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "fine": FINE}
+# The levels of 60k dofs and more, where issue 7 asks for an assembly no slower than a
+# factorisation: the paper ladder's 61k P3 level and its two P2 memory levels, and a P3 gentle
+# bend on twice the elements along the strip (118k dofs), so that the ratio can be measured on a
+# given day without the whole ladder (about an hour on 2 cores).
+LARGE: tuple[Level, ...] = (Level("fig3a", 3, 40, 4, 2), Level("fig3a", 3, 80, 4, 2, overrides=GENTLE, tag="gentle"),
+                            Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"),
+                            Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"))
+LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "fine": FINE, "large": LARGE}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
            "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "cpu_s", "wall_s",

@@ -1,10 +1,9 @@
 """Hard cases stay numerically stable: they converge, with finite outputs, and say what they did.
 
-The cases are the scenes of cases/hard/ at draft quality. `make check` runs the steady and
-target ones and the quasi-static transient one (IN_CHECK); `make hard` runs every case at draft
-and standard quality and fails when one does not converge or moves between the two levels by
-more than its tolerance (hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in
-the README.
+The cases are the scenes of cases/hard/ at draft quality. `make check` runs ten of them
+(IN_CHECK); `make hard` runs every case at draft and standard quality and fails when one does
+not converge or moves between the two levels by more than its tolerance
+(hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in the README.
 """
 from __future__ import annotations
 
@@ -15,14 +14,16 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-pytestmark = pytest.mark.cost(650)  # CPU s of the twelve draft runs (16 Dec): queued first under xdist
+pytestmark = pytest.mark.cost(470)  # CPU s of the ten draft runs (16 Dec): queued first under xdist
 
-# Every hard case but the two coupled transient ones (`step` and `diffusion-slow`: 283 and 214
-# coupled Newton iterations at draft, 10-20 minutes each, left to `make hard`): the thin, narrow
-# and long strips, the thickness ratios, the wide barrel, strong anisotropy, drying and wetting,
-# the stiff and soft passive layers, and the ramp 100 times faster than Fig. 6 (quasi-static).
+# Ten of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
+# barrel, strong anisotropy, strong wetting, the stiff passive layer and the ramp 100 times
+# faster than Fig. 6 (quasi-static). Left to `make hard` to keep make check within its 15
+# minutes on 2 cores (it took 15:12 with these and these two on 16 Dec): `drying-strong`
+# (106 Newton iterations at draft, about 110 CPU s) and `passive-soft` (61, about 80 s), and the
+# two coupled transient ones (`step`, `diffusion-slow`: 956 and 757 CPU s at draft).
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
-            "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
+            "roll-long", "wetting-strong", "ramp-fast")
 
 
 @pytest.fixture(scope="module")

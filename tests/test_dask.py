@@ -113,6 +113,7 @@ def test_sigterm_stops_the_running_points_and_cancels_the_queued_ones(cluster, t
     time.sleep(0.5)
     assert freefem_processes(str(out)) == []  # the workers stopped their FreeFEM
     summaries = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/summary.json")}
-    assert all(s["converged"] or s["error"] == "interrupted by SIGTERM" for s in summaries.values()), summaries
+    errors = {name: s["error"] for name, s in summaries.items() if not s["converged"]}
+    assert all(error == "interrupted by SIGTERM" for error in errors.values()), errors
     assert len(summaries) < 5 and "not run" in stdout  # the queued points were cancelled, not run
     assert {f: (out / f / "summary.json").stat().st_mtime_ns for f in finished} == finished

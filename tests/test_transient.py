@@ -42,7 +42,9 @@ STEP_SCENE = {
     "geometry": {"length": 0.01, "width": 0.002},
     "layers": {"top": {"model": "active", "fiber_angle": 45.0, "diffusivity": 1e-9}},
     "load": {"kind": "transient", "profile": "ramp", "ramp_time": 2.0, "mu_ext": -60.0, "end_time": 30.0},
-    "solver": {"initial_time_step": 0.02, "time_tolerance": 1e-2},
+    # path_tolerance: every step solved to 1e-10 (the default solves all but the last to 1e-6), so
+    # that the Newton test below sees each step's asymptotic regime
+    "solver": {"initial_time_step": 0.02, "time_tolerance": 1e-2, "path_tolerance": 1e-10},
     "mesh": {"quality": "custom", "elements_length": 6, "elements_width": 2, "elements_top": 2,
              "elements_bottom": 1, "order": 2},
     "output": {"frames": 4},

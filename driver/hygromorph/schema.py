@@ -126,7 +126,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "solver": {
         "tolerance": Key(float, 1e-9, "", "final Newton tolerance on ||R|| relative to the full-load residual of the flat strip",
                          low=1e-14, high=1e-3),
-        "path_tolerance": Key(float, 1e-6, "", "Newton tolerance on the intermediate load steps", low=1e-14, high=1e-2),
+        "path_tolerance": Key(float, 1e-6, "", "Newton tolerance on the intermediate load steps and on every time step "
+                              "of a coupled transient but the last", low=1e-14, high=1e-2),
         "increment_tolerance": Key(float, 1e-6, "", "final Newton: largest last correction of the displacement, "
                                    "relative to the largest displacement", low=1e-12, high=1e-2),
         "max_iterations": Key(int, 15, "", "Newton iterations per load step before the step is cut", low=1, high=200),

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.cost(470)  # CPU s of the ten draft runs (16 Dec): queu
 # (106 Newton iterations at draft, about 110 CPU s) and `passive-soft` (61, about 80 s), and the
 # two coupled transient ones (`step`, `diffusion-slow`: 956 and 757 CPU s at draft).
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
-            "roll-long", "wetting-strong", "ramp-fast")
+            "roll-long", "wetting-strong", "ramp-fast", "drying-strong", "passive-soft")
 
 
 @pytest.fixture(scope="module")

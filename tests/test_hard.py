@@ -1,6 +1,6 @@
 """Hard cases stay numerically stable: they converge, with finite outputs, and say what they did.
 
-The cases are the scenes of cases/hard/ at draft quality. `make check` runs ten of them
+The cases are the scenes of cases/hard/ at draft quality. `make check` runs twelve of them
 (IN_CHECK); `make hard` runs every case at draft and standard quality and fails when one does
 not converge or moves between the two levels by more than its tolerance
 (hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in the README.
@@ -14,14 +14,13 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-pytestmark = pytest.mark.cost(470)  # CPU s of the ten draft runs (16 Dec): queued first under xdist
+pytestmark = pytest.mark.cost(600)  # CPU s of the twelve draft runs (16 Dec): queued first under xdist
 
-# Ten of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
-# barrel, strong anisotropy, strong wetting, the stiff passive layer and the ramp 100 times
-# faster than Fig. 6 (quasi-static). Left to `make hard` to keep make check within its 15
-# minutes on 2 cores (it took 15:12 with these and these two on 16 Dec): `drying-strong`
-# (106 Newton iterations at draft, about 110 CPU s) and `passive-soft` (61, about 80 s), and the
-# two coupled transient ones (`step`, `diffusion-slow`: 956 and 757 CPU s at draft).
+# Twelve of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
+# barrel, strong anisotropy, strong drying and wetting, the stiff and the soft passive layer, and
+# the ramp 100 times faster than Fig. 6 (quasi-static). Left to `make hard` to keep make check
+# within its 15 minutes on 2 cores: the two coupled transient ones (`step`, `diffusion-slow`:
+# about 400 and 330 CPU s at draft on 16 Dec).
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
             "roll-long", "wetting-strong", "ramp-fast", "drying-strong", "passive-soft")
 

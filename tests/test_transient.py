@@ -177,6 +177,22 @@ def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(
         assert np.max(np.abs(along - ch[column])) <= 0.03 * np.max(np.abs(qh[column]))
 
 
+def test_coupled_steps_stop_at_the_path_tolerance_and_the_last_goes_on_to_the_tolerance(both_modes):
+    """Every time step but the last ends its Newton solve once both residuals are below
+    solver.path_tolerance (far below the time error it carries); the last step, the run's
+    answer, goes on to solver.tolerance, and the summary's residual is that of the last step."""
+    scene = both_modes["scene"]
+    path_tol, tol = scene["solver"]["path_tolerance"], scene["solver"]["tolerance"]
+    log = pd.read_csv(both_modes["coupled folder"] / "newton.csv")
+    last_rows = log.groupby("step").tail(1).set_index("step")
+    final = last_rows.iloc[-1]
+    assert max(final["residual_u"], final["residual_mu"]) <= tol
+    earlier = last_rows.iloc[:-1]
+    assert (earlier[["residual_u", "residual_mu"]].max(axis=1) <= path_tol).all()
+    summary = both_modes["coupled"][0]
+    assert summary["relative_residual"] <= np.sqrt(2) * tol   # the merit: both residuals in quadrature
+
+
 # Fixed time steps (time_tolerance at its largest, max_time_step = initial_time_step = dt) on the
 # fast ramp with slow diffusion, read half-way up the ramp (t = 1 s), where the strip lags.
 TIME_STEPS = (0.2, 0.1, 0.05)

@@ -58,7 +58,8 @@ def test_the_quadratic_test_tells_newton_from_a_linear_method():
 def test_corotational_update_turns_without_stretching(tmp_path):
     """A linearised turn of theta: added, it stretches the strip by theta^2 / 2; applied through
     the centre-line rotations (solver.update = "corotational"), the strip turns rigidly."""
-    run_check("checks/corotational_update.edp", ["-hm_check_out", str(tmp_path / "u.csv")], tmp_path)
+    run_check("checks/corotational_update.edp", ["-hm_check_out", str(tmp_path / "u.csv"),
+                                                  "-hm_check_segments_out", str(tmp_path / "s.csv")], tmp_path)
     table = pd.read_csv(tmp_path / "u.csv")
     for row in table.itertuples():
         if row.update == "additive":
@@ -67,3 +68,8 @@ def test_corotational_update_turns_without_stretching(tmp_path):
             assert row.max_strain < 1e-12
         # both turn the tip by atan(theta): the corotational update keeps the correction's rotation
         assert row.tip_angle == pytest.approx(math.atan(row.theta), rel=1e-9)
+    # the blend's centre-line description rebuilds the strip it came from, from turns of 1e-9 rad
+    # between stations to 2 rad (beyond 90 degrees: the scalar logarithm), summing 100 chords
+    segments = pd.read_csv(tmp_path / "s.csv")
+    assert segments["turn"].max() > math.pi / 2
+    assert (segments["position_error"] < 1e-12).all() and (segments["frame_error"] < 1e-12).all(), segments

@@ -30,6 +30,19 @@ def test_tangent_matches_finite_differences_of_the_residual(tmp_path, state):
     assert errors[1e-3] / errors[1e-4] == pytest.approx(100.0, rel=0.2)
 
 
+def test_mixed_newton_predicts_the_stress_of_a_correction_to_first_order(tmp_path):
+    """The mixed Newton's geometric stiffness takes S_c at the metric C + h (F^T G + G^T F)
+    (hm_forms.idp): C(u + h w) to first order, so that S_c there misses S_c(u + h w) by a fraction
+    of the change that falls like h; with no step taken its tangent is the exact one."""
+    out = tmp_path / "mixed.csv"
+    run_check("checks/tangent_fd.edp", STATES["steady_drying_75deg"] + ["-hm_check_out", str(tmp_path / "t.csv"),
+                                                                          "-hm_check_mixed_out", str(out)], tmp_path)
+    misses = dict(zip(*pd.read_csv(out).to_dict("list").values()))
+    assert misses.pop(0.0) < 1e-13, "at its own metric the mixed tangent (and the stress after it) is the state's"
+    assert misses[1e-3] / misses[1e-4] == pytest.approx(10.0, rel=0.05)
+    assert misses[1e-6] < 1e-4
+
+
 def test_newton_converges_quadratically_on_the_bimetal(tmp_path):
     """Quadratic convergence of the corrections on the last load step of a small-strain bend.
 

@@ -149,6 +149,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "update": Key(str, "corotational", doc="Newton update: u - w (additive), or the correction applied through the "
                       "strip's centre-line rotations (corotational: a correction that turns part of the strip does not "
                       "also stretch it)", choices=("additive", "corotational")),
+        "newton": Key(str, "mixed", doc="Newton's tangent: the exact one at every iterate (standard), or with its "
+                      "geometric stiffness from the stress the last correction predicts to first order (mixed: the "
+                      "mixed-integration-point Newton of Magisano, Leonetti and Garcea 2017; the same solution in "
+                      "about half the iterations on the hard cases)", choices=("mixed", "standard")),
         "chord": Key(int, 0, "", "1: after a step that cuts the residual fourfold, reuse the factorised tangent "
                      "(chord steps, never on the last iterations); 0: always a fresh tangent", choices=(0, 1)),
         "boundary_homotopy": Key(int, 0, "", "transient, coupled: 1 takes a jump of mu_ext (profile step) and retries a "

@@ -164,17 +164,18 @@ def test_auto_mode_chooses_quasi_static_for_table_1_diffusivity():
 def test_coupled_run_ends_at_the_steady_shape_and_follows_the_quasi_static_path(both_modes):
     """The end state of the coupled run is the steady shape at mu_ext (-30 J/mol for Fig. 6, -350
     for Fig. 7; the quasi-static run is the steady solver's load path) to 1e-5 of the tip
-    displacement; along the ramp the two agree to 3 %, the error of interpolating the
-    quasi-static path between its load steps."""
+    displacement; along the ramp, at the quasi-static path's load steps, to 0.5 % of the largest
+    tip displacement (0.05-0.12 % on 17 Dec), the coupled run's finer steps interpolated there
+    (the other way round the error of interpolating the few load steps dominates: 2-4 %)."""
     (coupled, ch), (quasi, qh) = both_modes["coupled"], both_modes["quasi-static"]
     assert coupled["converged"] and quasi["converged"]
     assert coupled["transient_mode"] == "coupled" and quasi["transient_mode"] == "quasi-static"
     a, b = np.array(coupled["tip_displacement"]), np.array(quasi["tip_displacement"])
     assert np.linalg.norm(a - b) <= 1e-5 * np.linalg.norm(b)
     for column in ("tip_ux", "tip_uy", "tip_uz"):
-        # the quasi-static path starts from the flat strip at t = 0 (mu_ext = mu0)
-        along = np.interp(ch["t"], np.r_[0.0, qh["t"]], np.r_[0.0, qh[column]])
-        assert np.max(np.abs(along - ch[column])) <= 0.03 * np.max(np.abs(qh[column]))
+        # both start from the flat strip at t = 0 (mu_ext = mu0)
+        along = np.interp(qh["t"], np.r_[0.0, ch["t"]], np.r_[0.0, ch[column]])
+        assert np.max(np.abs(along - qh[column])) <= 0.005 * np.max(np.abs(qh[column]))
 
 
 def test_coupled_steps_stop_at_the_path_tolerance_and_the_last_goes_on_to_the_tolerance(both_modes):

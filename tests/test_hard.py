@@ -1,6 +1,6 @@
 """Hard cases stay numerically stable: they converge, with finite outputs, and say what they did.
 
-The cases are the scenes of cases/hard/ at draft quality. `make check` runs eleven of them
+The cases are the scenes of cases/hard/ at draft quality. `make check` runs twelve of them
 (IN_CHECK); `make hard` runs every case at draft and standard quality and fails when one does
 not converge or moves between the two levels by more than its tolerance
 (hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in the README.
@@ -14,16 +14,17 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-pytestmark = pytest.mark.cost(410)  # CPU s of the eleven draft runs (16 Dec): queued first under xdist
+pytestmark = pytest.mark.cost(170)  # CPU s of the twelve draft runs, one at a time (17 Dec): queued early under xdist
 
-# Eleven of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
-# barrel, strong anisotropy, strong wetting, the stiff and the soft passive layer, and the ramp
-# 100 times faster than Fig. 6 (quasi-static). Left to `make hard` to keep make check within its
-# 15 minutes on 2 cores (with `drying-strong` as well, a clean clone took 15:43 on 16 Dec with
-# the set-up, the machine at its slower): `drying-strong` (106 Newton iterations, 94 CPU s at
-# draft) and the two coupled transient ones (`step`, `diffusion-slow`: 405 and 323 CPU s).
+# Twelve of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
+# barrel, strong anisotropy, strong drying and wetting, the stiff and the soft passive layer, and
+# the ramp 100 times faster than Fig. 6 (quasi-static). `drying-strong` joined on 17 Dec, when
+# the mixed Newton (hm_newton.idp) halved its iterations (23 CPU s at draft). Left to `make hard`
+# to keep make check within its 15 minutes on 2 cores in the machine's slower hours (2.7 times
+# slower than on 17 Dec, when all fourteen took 7:01): the two coupled transient ones, `step`
+# and `diffusion-slow` (143 and 101 coupled Newton iterations, 147 and 105 CPU s at draft).
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
-            "roll-long", "wetting-strong", "ramp-fast", "passive-soft")
+            "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
 
 
 @pytest.fixture(scope="module")

@@ -100,6 +100,10 @@ def moved(table: pd.DataFrame, qualities: list[str]) -> pd.DataFrame:
     return table
 
 
+def is_coupled(scene: dict[str, Any]) -> bool:
+    return scene["load"]["kind"] == "transient" and transient_mode(scene)[0] == "coupled"
+
+
 def run_hard(out: Path, qualities: list[str], cases: list[str] | None = None, overrides: list[str] | None = None,
              jobs: int | None = None, force: bool = False, progress: bool = True) -> pd.DataFrame:
     files = hard_cases()
@@ -113,7 +117,10 @@ def run_hard(out: Path, qualities: list[str], cases: list[str] | None = None, ov
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out):
         line = ProgressLine(len({p.hash for *_, p in triples}), enabled=progress, label="hard cases")
-        run_points([p for *_, p in triples], out, jobs, force, render=False, progress=line)
+        # the coupled transient cases first: each costs several steady ones, and one started last
+        # would run on its own while the other jobs idle
+        queue = sorted(triples, key=lambda triple: not is_coupled(triple[2].scene))
+        run_points([p for *_, p in queue], out, jobs, force, render=False, progress=line)
         rows = [row for case, q, p in triples if (row := case_row(case, q, p, out / p.folder)) is not None]
         table = moved(pd.DataFrame(rows, columns=list(COLUMNS)), qualities)
         write_csv(table, out / "hard.csv")

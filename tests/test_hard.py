@@ -22,7 +22,7 @@ pytestmark = pytest.mark.cost(170)  # CPU s of the twelve draft runs, one at a t
 # the mixed Newton (hm_newton.idp) halved its iterations (23 CPU s at draft). Left to `make hard`
 # to keep make check within its 15 minutes on 2 cores in the machine's slower hours (2.7 times
 # slower than on 17 Dec, when all fourteen took 7:01): the two coupled transient ones, `step`
-# and `diffusion-slow` (143 and 101 coupled Newton iterations, 147 and 105 CPU s at draft).
+# and `diffusion-slow` (143 and 104 coupled Newton iterations, 147 and 105 CPU s at draft).
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
             "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
 

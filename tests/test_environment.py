@@ -22,7 +22,7 @@ import pytest
 
 from conftest import REPO, SMALL_SCENE, freefem_processes
 from hygromorph import cli, outdir
-from hygromorph.freefem import required_plugins
+from hygromorph.freefem import diagnose, linear_solver_failure, required_plugins
 
 EXIT_ENVIRONMENT = 1
 
@@ -240,3 +240,26 @@ def test_a_freefem_crash_keeps_the_history_and_is_named(tmp_path):
     line = one_error_line(stderr)
     assert "FreeFEM crashed (killed by SIGKILL" in line and "log.txt" in line
     assert "FreeFEM crashed (killed by SIGKILL" in _kept_what_was_computed(out)["error"]
+
+
+# ---------------------------------------------------------------- 6. a factorisation that fails
+
+# What MUMPS_seq prints when a factorisation fails (a run of 17 Dec whose tangent outgrew the
+# workspace MUMPS had sized for it); FreeFEM then stops with its assertion exit code, 8.
+MUMPS_FAILURE = """ ** ERROR RETURN ** FROM DMUMPS INFO(1)=   -9
+ ** INFO(2)=          311919
+ On return from DMUMPS, INFOG(1)=              -9
+ Erreur Mumps seq: number -9
+ Fatal Erreur  MUMPS_seq Factorize
+Exec error : MUMPS_seq Factorize
+"""
+
+
+@pytest.mark.parametrize("code, advice", [(-9, "solver.max_step"), (-10, "boundary.support"), (-13, "mesh.quality"),
+                                          (-3, "MUMPS users' guide")])
+def test_a_failed_factorisation_names_the_mumps_error_and_what_to_change(code, advice):
+    log = MUMPS_FAILURE.replace("-9", str(code))
+    line = diagnose(log, 8)
+    assert line == linear_solver_failure(log)    # not the generic "a FreeFEM assertion failed"
+    assert f"the linear solver MUMPS failed (error {code})" in line and advice in line
+    assert linear_solver_failure("hm-done converged=1\n") == ""

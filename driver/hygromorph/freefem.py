@@ -104,6 +104,32 @@ def plugin_failure(log_text: str) -> str:
             f"FF_LOADPATH to the folder holding {name}.so (Debian: {DEFAULT_PLUGIN_DIR})")
 
 
+# MUMPS's error codes (INFO(1), MUMPS users' guide, section "Error diagnostics") by what they mean
+# for a run here, and what to change.
+MUMPS_SINGULAR = (-6, -10)
+MUMPS_MEMORY = (-13, -19)
+MUMPS_WORKSPACE = (-8, -9, -14, -15, -17, -20, -27)
+SMALLER_STEPS = "smaller load steps (solver.max_step) or time steps (solver.max_time_step)"
+
+
+def linear_solver_failure(log_text: str) -> str:
+    """The one-line diagnosis of a failed MUMPS factorisation, from FreeFEM's console output, or ""."""
+    match = re.search(r"Erreur Mumps seq: number\s*(-?\d+)", log_text) or re.search(r"INFO\(1\)=\s*(-?\d+)", log_text)
+    if not match:
+        return ""
+    code = int(match.group(1))
+    what = f"the linear solver MUMPS failed (error {code})"
+    if code in MUMPS_SINGULAR:
+        return (f"{what}: the tangent is singular; a body with a mechanism (check boundary.support) or a state "
+                f"at a limit point, which {SMALLER_STEPS} avoid")
+    if code in MUMPS_MEMORY:
+        return f"{what}: out of memory factorising the tangent; use a coarser mesh (mesh.quality) or more memory"
+    if code in MUMPS_WORKSPACE:
+        return (f"{what}: its workspace, sized before the factorisation, was too small for the pivoting of a nearly "
+                f"singular tangent; {SMALLER_STEPS} keep the tangent away from such states")
+    return f"{what}; see log.txt and the MUMPS users' guide"
+
+
 _CHECKED: dict[tuple[str, ...], str] = {}
 
 
@@ -151,7 +177,8 @@ def freefem_version() -> str:
         return "unknown"
 
 
-def _diagnose(log_text: str, returncode: int) -> str:
+def diagnose(log_text: str, returncode: int) -> str:
+    """The one-line reason a FreeFEM run failed, from its console output and exit code."""
     for line in log_text.splitlines():
         if line.startswith("hygromorph error:"):
             return line.removeprefix("hygromorph error:").strip()
@@ -167,6 +194,9 @@ def _diagnose(log_text: str, returncode: int) -> str:
         except ValueError:
             name = f"signal {-returncode}"
         return f"FreeFEM crashed (killed by {name}{'; out of memory?' if name == 'SIGKILL' else ''})"
+    solver = linear_solver_failure(log_text)
+    if solver:
+        return solver
     if returncode == 8:
         return "a FreeFEM assertion failed (see log.txt)"
     for line in reversed(log_text.splitlines()):
@@ -217,7 +247,7 @@ def run_script(script: str, args: list[str], workdir: Path, log_path: Path,
                 proc.wait()
     wall = time.monotonic() - start
     text = log_path.read_text(errors="replace")
-    error = "" if returncode == 0 else _diagnose(text, returncode)
+    error = "" if returncode == 0 else diagnose(text, returncode)
     if interrupted["name"]:
         error = f"interrupted by {interrupted['name']}"
     return FreeFemRun(returncode, wall, log_path, error, interrupted["name"])

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .outdir import user_path
 from .scene import load_scene_file
 from .schema import SceneError
 from .sweep import FolderLock, ProgressLine, plan, run_points, save_figure, write_csv
@@ -246,7 +247,7 @@ def format_table(table: pd.DataFrame) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hygromorph.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default="bench", help="output folder (point folders, results.csv, scaling.png)")
+    parser.add_argument("--out", type=user_path, default="bench", help="output folder (point folders, results.csv, scaling.png)")
     parser.add_argument("--ladder", default="paper", choices=tuple(LADDERS), help="which mesh ladder")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override for every level")
     parser.add_argument("--force", action="store_true", help="run the levels again")

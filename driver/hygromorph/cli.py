@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 from . import __version__
 from .freefem import FreeFemError
-from .outdir import OutputError
+from .outdir import OutputError, user_path
 from .scene import apply_overrides, load_scene_file, resolve
 from .schema import SceneError
 
@@ -98,7 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .run import OUTPUT_FILES, mark_interrupted, run_scene
 
     scene = _scene_from(args)
-    out = Path(args.out) if args.out else Path("results") / scene["name"]
+    out = args.out or user_path(Path("results") / scene["name"])
     progress = Progress(not args.quiet)
     previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -356,9 +356,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def scene_options(p: argparse.ArgumentParser, scene_required: bool) -> None:
         if scene_required:
-            p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
+            p.add_argument("scene", type=user_path, help="scene file (TOML), e.g. cases/fig3b.toml")
         else:
-            p.add_argument("scene", nargs="?", default=None, help="scene file (TOML); default: the built-in default scene")
+            p.add_argument("scene", nargs="?", type=user_path, default=None,
+                           help="scene file (TOML); default: the built-in default scene")
         p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                        help="override a scene value, e.g. --set layers.top.fiber_angle=30 (repeatable)")
         p.add_argument("--quality", choices=("draft", "standard", "fine"), default=None,
@@ -366,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="solve a scene", formatter_class=HelpFormatter)
     scene_options(p, True)
-    p.add_argument("--out", default=None, help="output folder (default: results/<scene name>)")
+    p.add_argument("--out", type=user_path, default=None, help="output folder (default: results/<scene name>)")
     p.add_argument("--quiet", action="store_true", help="no progress line (the full log is in OUT/log.txt)")
     p.add_argument("--mode", choices=("auto", "coupled", "quasi-static"), default=None,
                    help="transient scenes: solve the diffusion (coupled), a sequence of steady states (quasi-static), "
@@ -383,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_material)
 
     p = sub.add_parser("show", help="print a run's summary", formatter_class=HelpFormatter)
-    p.add_argument("dir", help="output folder of a run")
+    p.add_argument("dir", type=user_path, help="output folder of a run")
     p.set_defaults(func=cmd_show)
 
     from .figures import FIGURES
@@ -392,10 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Runs the shipped scenes of each figure (cases/*.toml), reusing a run folder "
                        "whose summary.json has the resolved scene's hash, and writes OUT/<figure>.png.",
                        formatter_class=HelpFormatter)
-    p.add_argument("--out", default="results/figures", help="folder for fig3.png, fig4.png, fig5.png")
+    p.add_argument("--out", type=user_path, default="results/figures", help="folder for fig3.png, fig4.png, fig5.png")
     p.add_argument("--quality", choices=("draft", "standard", "fine"), default=argparse.SUPPRESS,
                    help="mesh quality preset for every scene (default: each scene's mesh.quality)")
-    p.add_argument("--from", dest="runs", default="results", metavar="RUNS_DIR",
+    p.add_argument("--from", dest="runs", type=user_path, default="results", metavar="RUNS_DIR",
                    help="run folders to reuse (RUNS_DIR/<scene> or RUNS_DIR/<scene>-<quality>); missing runs are "
                    "written to RUNS_DIR/<scene>-<quality>")
     p.add_argument("--figure", action="append", choices=tuple(FIGURES), default=argparse.SUPPRESS,
@@ -405,8 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run a parameter sweep (resumable) into a table",
                        formatter_class=HelpFormatter)
-    p.add_argument("sweep", help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
-    p.add_argument("--out", required=True, help="output folder (one subfolder per point, table.csv, table.png)")
+    p.add_argument("sweep", type=user_path, help="sweep file (TOML), e.g. cases/sweeps/theta_drying.toml")
+    p.add_argument("--out", type=user_path, required=True,
+                   help="output folder (one subfolder per point, table.csv, table.png)")
     p.add_argument("--jobs", type=int, default=None,
                    help="FreeFEM processes at once on this machine (default: one per core; not with --dask)")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
@@ -425,13 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("table", help="rebuild a sweep's table.csv and table.png from its point folders",
                        formatter_class=HelpFormatter)
-    p.add_argument("dir", help="output folder of `hygromorph sweep` or `hygromorph accuracy`")
+    p.add_argument("dir", type=user_path, help="output folder of `hygromorph sweep` or `hygromorph accuracy`")
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser("accuracy", help="error and cost of a ladder of discretisations of one scene",
                        formatter_class=HelpFormatter)
-    p.add_argument("scene", help="scene file (TOML), e.g. cases/fig3b.toml")
-    p.add_argument("--out", required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
+    p.add_argument("scene", type=user_path, help="scene file (TOML), e.g. cases/fig3b.toml")
+    p.add_argument("--out", type=user_path, required=True, help="output folder (point folders, accuracy.csv, accuracy.png)")
     p.add_argument("--ladder", default="paper",
                    help="ladder of discretisations: paper (hours), calibration (presets, length, width: an hour), "
                         "presets (the three presets), smoke (minutes), coarse (short test strips)")

@@ -177,6 +177,30 @@ def freefem_version() -> str:
         return "unknown"
 
 
+SCRIPT_SUFFIXES = (".edp", ".idp")
+
+
+def file_opening_failure(log_text: str) -> str:
+    """The one-line diagnosis of a file FreeFEM could not open, or "": a missing script or include
+    points at the installation (edp/), any other file at the run's output folder."""
+    lines = log_text.splitlines()
+    for number, line in enumerate(lines):
+        if "lex: Error input opening file" in line:
+            names = [m.group(1) for later in lines[number:number + 3]
+                     if (m := re.search(r"line number :\d+, (\S+)", later))]
+            include = f" {names[0]}" if names else ""
+            return (f"FreeFEM could not open the script or include{include}; is {edp_dir()} complete? (reinstall "
+                    "the project's edp/ folder or set HYGROMORPH_EDP to it)")
+        match = re.match(r"\s*Error opening file (\S.*)$", line)
+        if match:
+            path = match.group(1).strip()
+            if path.endswith(SCRIPT_SUFFIXES):
+                return f"FreeFEM could not open the script or include {path}; is {edp_dir()} complete?"
+            return (f"FreeFEM could not open {path}, a file of the run's output folder; check that "
+                    f"{Path(path).parent} exists and can be written, or choose another --out")
+    return ""
+
+
 def diagnose(log_text: str, returncode: int) -> str:
     """The one-line reason a FreeFEM run failed, from its console output and exit code."""
     for line in log_text.splitlines():
@@ -185,9 +209,9 @@ def diagnose(log_text: str, returncode: int) -> str:
     plugin = plugin_failure(log_text)
     if plugin:
         return plugin
-    for line in log_text.splitlines():
-        if "Error opening file" in line or "lex: Error input opening file" in line:
-            return f"FreeFEM could not open a script or include ({line.strip()}); is {edp_dir()} complete?"
+    opening = file_opening_failure(log_text)
+    if opening:
+        return opening
     if returncode < 0:
         try:
             name = signal.Signals(-returncode).name

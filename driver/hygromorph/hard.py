@@ -26,6 +26,7 @@ from typing import Any
 import pandas as pd
 
 from .run import transient_mode
+from .outdir import user_path
 from .scene import load_scene_file
 from .schema import SceneError
 from .sweep import FolderLock, Point, ProgressLine, plan, run_points, write_csv
@@ -129,7 +130,7 @@ def run_hard(out: Path, qualities: list[str], cases: list[str] | None = None, ov
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hygromorph.hard", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default="results/hard", help="output folder (point folders, hard.csv)")
+    parser.add_argument("--out", type=user_path, default="results/hard", help="output folder (point folders, hard.csv)")
     parser.add_argument("--levels", default="draft", help="comma-separated quality presets, coarsest first")
     parser.add_argument("--case", action="append", default=None, help="run only this case (repeatable)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override for every case")

@@ -23,6 +23,13 @@ os.umask(_UMASK)
 FILE_MODE = 0o666 & ~_UMASK  # what open() would give; mkstemp's temporary files are 0600
 
 
+def user_path(text: str | os.PathLike[str]) -> Path:
+    """A path a user gave (a CLI argument, an API argument), made absolute against the caller's
+    working folder. Every path is resolved once, where it is taken: FreeFEM runs inside a run's
+    raw/ folder, where a relative path would point elsewhere."""
+    return Path(text).expanduser().resolve()
+
+
 class OutputError(RuntimeError):
     """The output folder cannot take the results; the message says what to change."""
 

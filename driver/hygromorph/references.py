@@ -22,6 +22,7 @@ import pandas as pd
 
 from . import __version__
 from .freefem import freefem_version
+from .outdir import user_path
 from .regression import COLUMNS, STEADY_SCENES, run_scenes, scene_at, write_meta
 from .scene import scene_hash
 from .sweep import write_csv
@@ -43,9 +44,9 @@ def collect_converged(root: Path, path: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hygromorph.references", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="tests/references", help="folder of the reference files")
+    parser.add_argument("--out", type=user_path, default="tests/references", help="folder of the reference files")
     parser.add_argument("--jobs", type=int, default=None, help="FreeFEM processes at once (default: one per core)")
-    parser.add_argument("--converged-from", type=Path, default=None,
+    parser.add_argument("--converged-from", type=user_path, default=None,
                         help="only collect DIR/*/converged.csv of `hygromorph accuracy` runs into OUT/converged.csv")
     args = parser.parse_args(argv)
     out = Path(args.out)

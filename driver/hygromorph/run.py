@@ -231,6 +231,9 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     FreeFEM (executable and plugins) and the output folder are checked before anything is
     written: FreeFemError or OutputError, each one line saying what to change.
     """
+    if not out.is_absolute():  # FreeFEM runs in out/raw: a relative path there points elsewhere
+        raise ValueError(f"run_scene needs an absolute output folder, got {out}; resolve it where it is taken "
+                         "(outdir.user_path)")
     transient = scene["load"]["kind"] == "transient"
     mode, why = transient_mode(scene) if transient else ("steady", "")
     script = script_for(scene, mode)

@@ -4,7 +4,7 @@ SHELL := /bin/bash
 VENV ?= .venv
 PYTHON ?= python3
 HYGROMORPH := $(VENV)/bin/hygromorph
-# Debian's FreeFEM looks for plugins in the wrong place (MODEL.md); the driver sets these too.
+# Debian's FreeFEM looks for plugins in the wrong place (docs/numerics.md); the driver sets these too.
 export FF_LOADPATH := /usr/lib/freefem++
 export FF_INCLUDEPATH := $(CURDIR)/edp
 # FreeFEM and its plugins; OpenBLAS (single-threaded) for MUMPS's dense kernels instead of the
@@ -30,7 +30,7 @@ system:
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e .
+	$(VENV)/bin/pip install -q -e '.[test]'
 	$(VENV)/bin/python -c "import gmsh, meshio, numpy, pandas, matplotlib, pytest, distributed"
 	touch $@
 
@@ -67,7 +67,7 @@ accuracy: setup
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
-# not a test: about 45 CPU minutes on 14 Dec, the 459k-dof level 10 of them (README); one run at a
+# not a test: about 30 minutes on 2 cores, the 459k-dof level 11 of them (docs/performance.md); one run at a
 # time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard preset of the
 # eight steady paper scenes; LADDER=fine: their fine preset; LADDER=large: the levels of 60k dofs
 # and more (assembly against factorisation). A LADDER other than the full one

@@ -1,7 +1,7 @@
 """Constitutive relations (edp/constitutive.idp) against the full Flory-Rehner energy (2.1)-(2.3).
 
 The solver's law S_c = C(mu) E must be the second derivative 4 d2W/dC2 of the full energy at the
-target state; finite differences of that energy are the check that counts (MODEL.md): they catch
+target state; finite differences of that energy are the check that counts (docs/model.md): they catch
 the typos of Appendix B as printed.
 """
 from __future__ import annotations
@@ -85,7 +85,7 @@ def test_the_moduli_check_catches_the_missing_factor_4_of_printed_B1(tmp_path):
 
 
 def test_material_command_reports_the_reference_swelling_of_model_md():
-    """hygromorph material: lambda0_par ~ 1.1944, lambda0_perp ~ 1.2924 with R = 8.314 (MODEL.md)."""
+    """hygromorph material: lambda0_par ~ 1.1944, lambda0_perp ~ 1.2924 with R = 8.314 (docs/model.md)."""
     out = subprocess.run([sys.executable, "-m", "hygromorph", "material", "--mu", "-100", "--mu", "-30", "--format", "csv"],
                          capture_output=True, text=True, check=True).stdout
     from io import StringIO

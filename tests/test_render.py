@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -157,7 +158,8 @@ def test_figures_reuse_a_run_whose_hash_matches_and_rerun_otherwise(tiny_runs, t
         calls.append(out)
         return {"converged": True, "hash": "new"}
 
-    monkeypatch.setattr("hygromorph.run.run_scene", fake_run_scene)
+    # the module, not the function hygromorph.run of the Python API that shares its name
+    monkeypatch.setattr(sys.modules["hygromorph.run"], "run_scene", fake_run_scene)
     _, summary, used = figures.ensure_run("fig3b", "draft", tmp_path)
     assert used == folder and not calls, "a matching run is reused, not recomputed"
     _, _, used = figures.ensure_run("fig3b", "standard", tmp_path)

@@ -106,3 +106,69 @@ def test_a_preset_drops_its_coarse_load_path_where_the_layers_are_too_thin_for_i
     thin = resolve({"geometry": {"thickness_top": 2.5e-5, "thickness_bottom": 2.5e-5}, "mesh": {"quality": "standard"}})
     assert (thin["mesh"]["path_elements_length"], thin["mesh"]["path_elements_width"]) == (0, 0)
     assert resolve({"mesh": {"quality": "standard"}})["mesh"]["path_elements_length"] == 20
+
+
+# ---------------------------------------------------------------- relative humidity
+
+PAPER_HUMIDITIES = {-30.0: 0.98776, -100.0: 0.95978, -350.0: 0.86617, -1000.0: 0.66331}  # at 293 K, R = 8.314
+
+
+def test_relative_humidity_stands_for_mu_ext_through_mu_equals_rt_ln_rh():
+    for mu, rh in PAPER_HUMIDITIES.items():
+        scene = resolve({"load": {"kind": "steady", "relative_humidity": rh}})
+        assert scene["load"]["mu_ext"] == pytest.approx(mu, abs=0.02)  # RH given to 5 digits
+        assert "relative_humidity" not in scene["load"], "a resolved scene holds the chemical potential only"
+
+
+def test_relative_humidity0_stands_for_mu0_with_the_scenes_temperature():
+    import math
+
+    scene = resolve({"environment": {"relative_humidity0": 0.5, "temperature": 310.0}})
+    assert scene["environment"]["mu0"] == pytest.approx(8.314 * 310.0 * math.log(0.5), rel=1e-12)
+
+
+def test_a_scene_given_in_humidity_is_the_same_scene_as_in_chemical_potential():
+    from hygromorph.scene import chemical_potential, scene_hash
+
+    mu = chemical_potential(0.9, resolve({})["environment"])
+    by_rh = resolve({"load": {"kind": "steady", "relative_humidity": 0.9}})
+    by_mu = resolve({"load": {"kind": "steady", "mu_ext": mu}})
+    assert scene_hash(by_rh, "v") == scene_hash(by_mu, "v")
+
+
+HUMIDITY_ERRORS = {
+    "both forms of mu_ext": ('[load]\nmu_ext = -30.0\nrelative_humidity = 0.9\n', ("load.relative_humidity", "load.mu_ext")),
+    "both forms of mu0": ('[environment]\nmu0 = -100.0\nrelative_humidity0 = 0.9\n',
+                          ("environment.relative_humidity0", "environment.mu0")),
+    "humidity above 1": ('[load]\nrelative_humidity = 1.2\n', ("load.relative_humidity", "out of range")),
+    "humidity 0": ('[environment]\nrelative_humidity0 = 0.0\n', ("environment.relative_humidity0", "out of range")),
+    "humidity too dry for mu_ext's range": ('[load]\nrelative_humidity = 1e-6\n', ("load.relative_humidity", "load.mu_ext")),
+}
+
+
+def test_bad_humidity_is_an_error_naming_the_keys_to_change():
+    for case, (text, fragments) in HUMIDITY_ERRORS.items():
+        with pytest.raises(SceneError) as err:
+            import tomllib
+
+            resolve(tomllib.loads(text))
+        assert all(f in str(err.value) for f in fragments), (case, str(err.value))
+
+
+def test_an_override_in_one_form_replaces_the_other_form_of_the_file():
+    raw = load_scene_file(REPO / "cases" / "fig5a.toml")  # mu_ext = -350 J/mol
+    scene = resolve(apply_overrides(raw, ["load.relative_humidity=0.95978"]))
+    assert scene["load"]["mu_ext"] == pytest.approx(-100.0, abs=0.02)
+    back = resolve(apply_overrides(apply_overrides(raw, ["load.relative_humidity=0.9"]), ["load.mu_ext=-30.0"]))
+    assert back["load"]["mu_ext"] == -30.0
+
+
+def test_material_takes_relative_humidities_and_names_a_bad_one():
+    proc = subprocess.run([sys.executable, "-m", "hygromorph", "material", "--rh", "0.86617", "--format", "csv"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    table = pd.read_csv(__import__("io").StringIO(proc.stdout))
+    assert table["mu"].iloc[0] == pytest.approx(-350.0, abs=0.02)
+    assert table["relative_humidity"].iloc[0] == pytest.approx(0.86617, abs=1e-6)
+    bad = subprocess.run([sys.executable, "-m", "hygromorph", "material", "--rh", "1.5"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--rh" in bad.stderr

@@ -1,4 +1,4 @@
-"""The steady shapes have the character of the paper's Figs. 3-5 (signs per shared/MODEL.md).
+"""The steady shapes have the character of the paper's Figs. 3-5 (signs per docs/model.md).
 
 On a cylinder of curvature kappa whose bending direction makes an angle phi with x:
 k1 = kappa cos^2 phi, width_curvature = kappa sin^2 phi, twist = -kappa sin phi cos phi, positive

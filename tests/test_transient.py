@@ -228,7 +228,7 @@ def test_backward_euler_converges_at_first_order_in_time(fixed_step_runs):
 
 # A laterally confined active layer (rollers on every side face and on the bottom, solvent through
 # its top face and the interface only) after a small step of mu_ext swells in one dimension.
-# Linearised at mu0 (MODEL.md's law): the vertical stress S_c33 = C3333 eps - (C3311 l_par' +
+# Linearised at mu0 (docs/model.md's law): the vertical stress S_c33 = C3333 eps - (C3311 l_par' +
 # (C3322 + C3333) l_perp') dmu = 0 gives J - 1 = eps = alpha dmu (fiber frame, l' = d lambda / d mu),
 # and (4.9) with Omega M = D (1 - 1/J0) / (R T) at C = I becomes mu_t = D_eff mu_zz with
 # D_eff = D (1 - 1/J0) / (R T alpha). The uptake through both faces of a layer of thickness h is

@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | show | figures | sweep | table | accuracy.
+"""Command line: hygromorph run | material | keys | show | figures | sweep | table | accuracy.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure (FreeFem++ or a plugin missing, an output
 folder that cannot be written, a full disk, a FreeFEM crash), 2 bad input (nothing launched),
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import Any, Callable
 from . import __version__
 from .freefem import FreeFemError
 from .outdir import OutputError, user_path
-from .scene import apply_overrides, load_scene_file, resolve
+from .scene import apply_overrides, chemical_potential, load_scene_file, resolve
 from .schema import SceneError
 
 EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 1, 2, 3
@@ -86,42 +85,28 @@ class Progress:
             sys.stderr.write("\n")
 
 
-class _Stopped(BaseException):
-    """SIGINT or SIGTERM outside FreeFEM (meshing, writing results); inside it run_script handles them."""
-
-
-def _raise_stopped(signum: int, _frame: Any) -> None:
-    raise _Stopped(signal.Signals(signum).name)
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    from .run import OUTPUT_FILES, mark_interrupted, run_scene
+    from .api import execute_run, run_status  # shared with the API: hygromorph.run()
+    from .run import OUTPUT_FILES
 
     scene = _scene_from(args)
     out = args.out or user_path(Path("results") / scene["name"])
     progress = Progress(not args.quiet)
-    previous = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        summary = run_scene(scene, out, progress=progress)
-    except _Stopped as stopped:
-        mark_interrupted(out, str(stopped))
-        summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+        summary, stopped = execute_run(scene, out, progress=progress)
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
         progress.close()
     if summary:
         print(format_summary(summary))
     written = [f"{out}/{name}" for name in OUTPUT_FILES if (out / name).exists()]
     print("results: " + ", ".join(written))
-    if summary.get("converged"):
+    status, message = run_status(summary, stopped, out)
+    if status == "converged":
         return 0
-    error = summary.get("error") or "the solver did not converge"
-    details = f" (details in {out}/log.txt)" if (out / "log.txt").exists() else ""
-    print(f"hygromorph: error: {error}{details}", file=sys.stderr)
-    if error.startswith("interrupted by SIG"):
-        return _stopped_code(error.removeprefix("interrupted by "))
-    return EXIT_NOT_CONVERGED if summary.get("load_fraction") is not None else EXIT_FAILURE
+    print(f"hygromorph: error: {message}", file=sys.stderr)
+    if status == "interrupted":
+        return _stopped_code(message.removeprefix("interrupted by ").split()[0])
+    return EXIT_NOT_CONVERGED if status == "not converged" else EXIT_FAILURE
 
 
 SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
@@ -138,6 +123,12 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("elastic_energy", "stored elastic energy"),
         ("min_det_F", "smallest volume ratio"),
         ("max_strain", "largest principal Green-Lagrange strain"),
+    )),
+    ("load", (
+        ("mu0", "chemical potential of the reference state"),
+        ("relative_humidity0", "the same as a relative humidity, exp(mu0 / (R T))"),
+        ("mu_ext", "external chemical potential (steady: the load; transient: the profile's end value)"),
+        ("relative_humidity", "the same as a relative humidity, exp(mu_ext / (R T))"),
     )),
     ("solver", (
         ("converged", "final Newton iteration met the tolerances"),
@@ -262,12 +253,36 @@ def cmd_material(args: argparse.Namespace) -> int:
     from .material import format_material, material_table
 
     scene = _scene_from(args)
-    mu = args.mu or [scene["environment"]["mu0"], scene["load"]["mu_ext"]]
-    for value in mu:
+    for value in args.mu or []:
         if value > 0:
             raise SceneError("--mu", f"{value:g} J/mol is positive", "a chemical potential mu = RT ln(humidity) is <= 0")
+    for value in args.rh or []:
+        if not 0 < value <= 1:
+            raise SceneError("--rh", f"{value:g} is not a relative humidity", "give 0 < RH <= 1")
+    mu = [*(args.mu or []), *(chemical_potential(rh, scene["environment"]) for rh in args.rh or [])]
+    mu = mu or [scene["environment"]["mu0"], scene["load"]["mu_ext"]]
     table = material_table(scene, mu, args.layer)
     print(table.to_csv(index=False) if args.format == "csv" else format_material(table), end="" if args.format == "csv" else "\n")
+    return 0
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from .keys import format_markdown, format_text
+
+    print(format_markdown() if args.format == "markdown" else format_text())
+    return 0
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from .reduced import estimate, format_estimate
+    from .swelling import SwellingError
+
+    scene = _scene_from(args)
+    try:
+        summary = estimate(scene)
+    except SwellingError as err:
+        raise SceneError("load.mu_ext", str(err), "choose mu_ext <= 0") from err
+    print(format_estimate(summary, args.format))
     return 0
 
 
@@ -302,13 +317,10 @@ def _report_outcome(run: Callable[[], tuple[Any, Any]], done: Callable[[Any, Any
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import load_sweep, run_sweep
+    from .api import prepare_sweep  # shared with the API: hygromorph.sweep()
+    from .sweep import run_sweep
 
-    _check_jobs(args.jobs)
-    if args.dask and args.jobs is not None:
-        raise SceneError("--jobs", "cannot be combined with --dask",
-                         "on a cluster each worker thread runs one point: set the threads with `dask worker --nthreads`")
-    sweep = load_sweep(Path(args.sweep))
+    sweep = prepare_sweep(Path(args.sweep), args.jobs, args.dask)
     out = Path(args.out)
     return _report_outcome(
         lambda: run_sweep(sweep, out, jobs=args.jobs, force=args.force, quality=args.quality, overrides=args.set,
@@ -374,14 +386,30 @@ def build_parser() -> argparse.ArgumentParser:
                    "or choose from the diffusion and ramp times (auto; overrides solver.transient_mode)")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser("estimate", help="closed-form estimate of a scene's shape in milliseconds, without FreeFEM "
+                       "(a laminated bilayer plate; docs/reduced-model.md)", formatter_class=HelpFormatter)
+    scene_options(p, True)
+    p.add_argument("--format", choices=("table", "json", "csv"), default="table",
+                   help="output format (table: lengths in mm; json, csv: SI units, summary.json's names)")
+    p.set_defaults(func=cmd_estimate)
+
     p = sub.add_parser("material", help="swelling states and moduli C(mu) of the active layer",
                        formatter_class=HelpFormatter)
     scene_options(p, False)
     p.add_argument("--mu", type=float, action="append", default=None, metavar="MU",
                    help="chemical potential in J/mol (repeatable; default: mu0 and the scene's mu_ext)")
+    p.add_argument("--rh", type=float, action="append", default=None, metavar="RH",
+                   help="relative humidity 0 < RH <= 1, instead of a chemical potential: mu = R T ln(RH) with the "
+                   "scene's gas constant and temperature (repeatable)")
     p.add_argument("--layer", choices=("top", "bottom"), default="top", help="which layer")
     p.add_argument("--format", choices=("table", "csv"), default="table", help="output format")
     p.set_defaults(func=cmd_material)
+
+    p = sub.add_parser("keys", help="every scene key: default, unit, allowed range, meaning (from the schema)",
+                       formatter_class=HelpFormatter)
+    p.add_argument("--format", choices=("text", "markdown"), default="text",
+                   help="output format (markdown: docs/keys.md)")
+    p.set_defaults(func=cmd_keys)
 
     p = sub.add_parser("show", help="print a run's summary", formatter_class=HelpFormatter)
     p.add_argument("dir", type=user_path, help="output folder of a run")

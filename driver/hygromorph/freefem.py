@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from .errors import HygromorphError
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_EDP_DIR = PACKAGE_DIR.parent.parent / "edp"
 DEFAULT_PLUGIN_DIR = Path("/usr/lib/freefem++")
@@ -27,7 +29,7 @@ EXIT_NOT_CONVERGED = 3
 EXIT_BAD_MESH = 4
 
 
-class FreeFemError(RuntimeError):
+class FreeFemError(HygromorphError, RuntimeError):
     """FreeFEM could not run or failed; the message says what to do."""
 
 

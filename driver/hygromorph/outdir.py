@@ -16,6 +16,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
+from .errors import HygromorphError
+
 MIN_FREE_BYTES = 50 * 2**20
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 _UMASK = os.umask(0o022)
@@ -30,7 +32,7 @@ def user_path(text: str | os.PathLike[str]) -> Path:
     return Path(text).expanduser().resolve()
 
 
-class OutputError(RuntimeError):
+class OutputError(HygromorphError, RuntimeError):
     """The output folder cannot take the results; the message says what to change."""
 
 

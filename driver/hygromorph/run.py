@@ -28,7 +28,7 @@ from .freefem import FreeFemError, check_freefem, run_script
 from .mesh import BoxMesh, write_box_mesh
 from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # noqa: F401 (re-exported)
 from .schema import SceneError
-from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, scene_hash, to_toml
+from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, relative_humidity, scene_hash, to_toml
 from .shapes import midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
@@ -37,6 +37,7 @@ TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
 UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
     "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
+    "mu0": "J/mol", "mu_ext": "J/mol", "relative_humidity0": "", "relative_humidity": "",
     "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "timings": "s (the *_cpu_s entries)",
 }
 
@@ -105,6 +106,13 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
         "load_fraction": result.get("load_fraction"),
         "tip_displacement": [result[k] for k in ("tip_ux", "tip_uy", "tip_uz")] if "tip_ux" in result else None,
     }
+    # the humidity in both of its forms: the chemical potential the model uses and the relative humidity
+    environment, load = scene["environment"], scene["load"]
+    summary["mu0"] = environment["mu0"]
+    summary["relative_humidity0"] = relative_humidity(environment["mu0"], environment)
+    if load["kind"] != "target":
+        summary["mu_ext"] = load["mu_ext"]
+        summary["relative_humidity"] = relative_humidity(load["mu_ext"], environment)
     if measures:
         summary.update({
             "curvature": [measures["k1"], measures["k2"]],

@@ -15,7 +15,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .schema import (HASH_NEUTRAL_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
+from .schema import (HASH_NEUTRAL_KEYS, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
                      SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
@@ -59,6 +59,9 @@ def apply_overrides(scene: dict[str, Any], assignments: list[str]) -> dict[str, 
 
 
 def set_dotted(scene: dict[str, Any], dotted: str, value: Any) -> None:
+    """Sets one key of a raw scene. Setting a value in one of its two forms (a relative humidity or
+    a chemical potential) replaces the other form the scene may hold: an override or a sweep's
+    value is the value, whichever form the file used."""
     parts = dotted.split(".")
     node = scene
     for part in parts[:-1]:
@@ -66,6 +69,9 @@ def set_dotted(scene: dict[str, Any], dotted: str, value: Any) -> None:
         if not isinstance(node, dict):
             raise SceneError(dotted, f"'{part}' is a value, not a table")
     node[parts[-1]] = value
+    for (section, name), (_, target) in HUMIDITY_KEYS.items():
+        if len(parts) == 2 and parts[0] == section and parts[1] in (name, target):
+            node.pop(target if parts[1] == name else name, None)
 
 
 def _suggest(word: str, options) -> str:
@@ -118,9 +124,11 @@ def resolve(raw: dict[str, Any]) -> dict[str, Any]:
     scene: dict[str, Any] = {"name": str(raw.get("name", "scene"))}
     if "description" in raw:
         scene["description"] = str(raw["description"])
+    given = _without_humidity(raw)
     for section, keys in SCHEMA.items():
         defaults = {k: key.default for k, key in keys.items()}
-        scene[section] = _merge_table(section, keys, defaults, raw.get(section, {}))
+        scene[section] = _merge_table(section, keys, defaults, given.get(section, {}))
+    _apply_humidity(scene, raw)
     layers_raw = raw.get("layers", {})
     if not isinstance(layers_raw, dict):
         raise SceneError("layers", "expected a table with 'top' and 'bottom'")
@@ -145,6 +153,45 @@ def resolve(raw: dict[str, Any]) -> dict[str, Any]:
     _apply_quality(scene, raw)
     _check_consistency(scene)
     return scene
+
+
+def _without_humidity(raw: dict[str, Any]) -> dict[str, Any]:
+    """The raw scene without its relative-humidity keys (they are not schema keys of their table)."""
+    out = dict(raw)
+    for section, name in HUMIDITY_KEYS:
+        if isinstance(out.get(section), dict) and name in out[section]:
+            out[section] = {k: v for k, v in out[section].items() if k != name}
+    return out
+
+
+def chemical_potential(relative_humidity: float, environment: dict[str, Any]) -> float:
+    """mu = R T ln(RH) in J/mol, with the scene's gas constant and temperature."""
+    return environment["gas_constant"] * environment["temperature"] * math.log(relative_humidity)
+
+
+def relative_humidity(mu: float, environment: dict[str, Any]) -> float:
+    """RH = exp(mu / (R T)), the inverse of chemical_potential."""
+    return math.exp(mu / (environment["gas_constant"] * environment["temperature"]))
+
+
+def _apply_humidity(scene: dict[str, Any], raw: dict[str, Any]) -> None:
+    """Turns load.relative_humidity and environment.relative_humidity0 into the chemical potentials
+    they stand for; setting both forms of one value is an error naming both keys."""
+    for (section, name), (key, target) in HUMIDITY_KEYS.items():
+        table = raw.get(section, {})
+        if not isinstance(table, dict) or name not in table:
+            continue
+        dotted, other = f"{section}.{name}", f"{section}.{target}"
+        if target in table:
+            raise SceneError(dotted, f"given together with {other}, which it stands for",
+                             f"set either {dotted} or {other}, not both")
+        rh = _check_value(dotted, key, table[name])
+        mu = chemical_potential(rh, scene["environment"])
+        try:
+            scene[section][target] = _check_value(other, SCHEMA[section][target], mu)
+        except SceneError as err:
+            raise SceneError(dotted, f"{rh!r} gives {target} = {mu:.6g} J/mol, which is out of range",
+                             f"{other}: {err.hint}") from None
 
 
 def _apply_quality(scene: dict[str, Any], raw: dict[str, Any]) -> None:

@@ -6,12 +6,14 @@ by-hand runs (edp/hm_params.idp); tests/test_scene.py keeps the two equal. Units
 
 The default scene is the paper's Fig. 3(b): a 50 mm x 5 mm x 200 um bilayer, active top layer
 with fibers at 45 degrees and a freely assigned target lambda_par = 1.04, lambda_perp = 1 on a
-passive bottom layer, clamped at x = 0 (Table 1, with R = 8.314 J/(mol K); shared/MODEL.md).
+passive bottom layer, clamped at x = 0 (Table 1, with R = 8.314 J/(mol K); docs/model.md).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
+
+from .errors import HygromorphError
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ ACTIVE_KEYS = {
     "fiber_angle": Key(float, 45.0, "deg", "fiber angle theta from the x axis, about +z", low=-360.0, high=360.0),
     "diffusivity": positive(1e-5, "m^2/s", "solvent diffusivity D (load.kind = transient)", high=1.0),
     "mobility": Key(str, "deformation", doc="mobility M (load.kind = transient): deformation, M = D c / (R T) C^-1 "
-                    "(MODEL.md); constant, M = D c0 / (R T) I", choices=("deformation", "constant")),
+                    "(docs/model.md); constant, M = D c0 / (R T) I", choices=("deformation", "constant")),
 }
 PASSIVE_KEYS = {
     "model": Key(str, "passive", doc="layer model", choices=("active", "passive")),
@@ -184,7 +186,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
 # Quality presets: the mesh (elements along the length, across the width, through each layer),
 # the element order, the refinement of the final mesh and the mesh of the load path (steady
 # scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
-# the paper's 50 mm x 5 mm x 2 x 100 um strips; see the README's accuracy table.
+# Relative humidity as users think of it: a key that may stand instead of a chemical potential,
+# mu = R T ln(RH) with the scene's environment.gas_constant and temperature. A resolved scene holds
+# the chemical potential only (one identity whichever form was given); summary.json reports both.
+HUMIDITY_KEYS: dict[tuple[str, str], tuple[Key, str]] = {
+    ("load", "relative_humidity"): (
+        Key(float, None, "", "relative humidity of the surroundings, 0 < RH <= 1, instead of load.mu_ext "
+            "(kind = steady; the end value of a transient profile): mu_ext = R T ln(RH)",
+            low=0.0, low_open=True, high=1.0), "mu_ext"),
+    ("environment", "relative_humidity0"): (
+        Key(float, None, "", "relative humidity of the reference state, 0 < RH <= 1, instead of environment.mu0: "
+            "mu0 = R T ln(RH)", low=0.0, low_open=True, high=1.0), "mu0"),
+}
+
+# the paper's 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
 QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
                 "path_elements_length", "path_elements_width")
 _LAYERS = {"elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1}
@@ -228,7 +243,7 @@ def flag(section: str, *keys: str) -> str:
 
 
 @dataclass
-class SceneError(Exception):
+class SceneError(HygromorphError):
     """A scene that cannot be run; `key` names what to change."""
 
     key: str

@@ -1,4 +1,4 @@
-"""How shapes are measured (shared/MODEL.md, "Outputs"), from the sampled lines of a run.
+"""How shapes are measured (docs/model.md, "How shapes are measured"), from the sampled lines of a run.
 
 The mid-line r(X) is the deformed position of (X, 0, 0); the edge lines those of (X, +-W/2, 0).
 Material frame: d3 = r'/|r'|, d1 = the edge-to-edge vector made orthogonal to d3 and normalised,

@@ -56,6 +56,7 @@ from typing import Any, Iterable
 import pandas as pd
 
 from . import __version__
+from .errors import HygromorphError
 from .scene import apply_overrides, load_scene_file, read_toml, resolve, scene_hash, set_dotted
 from .schema import SceneError
 
@@ -65,7 +66,7 @@ STOP_GRACE_S = 30.0  # how long stopped points get to write their summaries befo
 
 # Table columns of the summary's vectors, and the unit suffixes of its scalars (SI)
 VECTOR_COLUMNS = {"tip_displacement": ("tip_ux", "tip_uy", "tip_uz"), "curvature": ("curvature_k1", "curvature_k2")}
-UNIT_SUFFIX = {"m": "m", "1/m": "per_m", "J": "J", "s": "s", "Pa": "Pa"}
+UNIT_SUFFIX = {"m": "m", "1/m": "per_m", "J": "J", "s": "s", "Pa": "Pa", "J/mol": "J_per_mol"}
 NOT_OUTPUTS = {"scene", "hash", "units", "converged", "error", "warnings", "freefem_version", "hygromorph_version"}
 # Always present, in this order, after the varied keys (further outputs follow them)
 CORE_COLUMNS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
@@ -365,7 +366,7 @@ class Outcome:
     states: dict[str, str] = field(default_factory=dict)
 
 
-class SweepError(RuntimeError):
+class SweepError(HygromorphError, RuntimeError):
     """The sweep cannot run (its folder is busy); the message says what to do."""
 
 

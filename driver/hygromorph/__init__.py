@@ -10,6 +10,8 @@ The Python API (docs/api.md; the same code paths as the `hygromorph` command):
     run(scene, out=None, *, quality=None, progress=None, render=True) -> Result
     load_result(folder) -> Result                 .summary, .converged, .midline, .history, .newton, .mesh, .picture
     sweep(sweep, out, *, jobs=None, quality=None, overrides=(), force=False, ...) -> pandas.DataFrame
+    design(scene, targets, vary, out, *, quality=None, tol=0.01, max_runs=8, ...) -> pandas.DataFrame
+                                                  (design.run_design; docs/design.md; TargetUnreachable)
     HygromorphError                               base of SceneError, FreeFemError, OutputError, SweepError
                                                   (ClusterError), ResultError, NotConverged and Interrupted
 
@@ -19,11 +21,13 @@ The Python API (docs/api.md; the same code paths as the `hygromorph` command):
 """
 __version__ = "0.1.0"
 
-# The submodules run.py and sweep.py are loaded before the functions run and sweep take their
-# names in this package: loading a submodule later would rebind hygromorph.run / hygromorph.sweep
-# to it. (Their contents: `from hygromorph.run import run_scene`, or importlib.import_module.)
-from . import run as _run_module, sweep as _sweep_module  # noqa: E402,F401  (numpy, pandas)
+# The submodules run.py, sweep/ and design.py are loaded before the functions run, sweep and design
+# take their names in this package: loading a submodule later would rebind hygromorph.run /
+# hygromorph.sweep / hygromorph.design to it. (Their contents: `from hygromorph.run import
+# run_scene`, or importlib.import_module.)
+from . import run as _run_module, sweep as _sweep_module, design as _design_module  # noqa: E402,F401  (numpy, pandas)
 from .api import Result, Scene, load_result, run, sweep  # noqa: E402
+from .design import TargetUnreachable, run_design as design  # noqa: E402
 from .errors import HygromorphError, Interrupted, NotConverged, ResultError  # noqa: E402
 from .freefem import FreeFemError  # noqa: E402
 from .outdir import OutputError  # noqa: E402
@@ -31,4 +35,5 @@ from .schema import SceneError  # noqa: E402
 from .sweep import ClusterError, SweepError  # noqa: E402
 
 __all__ = ["Scene", "Result", "run", "sweep", "load_result", "HygromorphError", "SceneError", "FreeFemError",
-           "OutputError", "NotConverged", "Interrupted", "ResultError", "SweepError", "ClusterError", "__version__"]
+           "OutputError", "NotConverged", "Interrupted", "ResultError", "SweepError", "ClusterError", "design",
+           "TargetUnreachable", "__version__"]

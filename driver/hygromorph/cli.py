@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | keys | show | figures | sweep | table | accuracy.
+"""Command line: hygromorph run | material | keys | show | figures | sweep | table | accuracy | design.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure (FreeFem++ or a plugin missing, an output
 folder that cannot be written, a full disk, a FreeFEM crash), 2 bad input (nothing launched),
@@ -360,6 +360,12 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
         "stopped")
 
 
+def cmd_design(args: argparse.Namespace) -> int:
+    from .design import cmd_design as design  # inverse design: docs/design.md
+
+    return design(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hygromorph", description=__doc__.splitlines()[0],
                                      formatter_class=HelpFormatter)
@@ -474,6 +480,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scene value (not mesh.*: the ladder sets those) (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_accuracy)
+
+    p = sub.add_parser("design", help="the scene values that give a target shape: the reduced model, then a few 3D "
+                       "runs (resumable; docs/design.md)", formatter_class=HelpFormatter)
+    scene_options(p, True)
+    p.add_argument("--target", action="append", metavar="OUTPUT=VALUE", default=[], required=True,
+                   help="an output and its target in SI units, e.g. helix_pitch=0.002 (a summary key, a table column "
+                   "such as curvature_k1_per_m, or key[i] such as tip_displacement[2]) (repeatable)")
+    p.add_argument("--vary", action="append", metavar="KEY=LO:HI", default=[], required=True,
+                   help="a real-valued scene key and its bounds, e.g. layers.top.fiber_angle=30:90 (repeatable)")
+    p.add_argument("--out", type=user_path, required=True,
+                   help="output folder (design.csv, design.png, design.json, one subfolder per 3D run)")
+    p.add_argument("--tol", type=float, default=0.01, help="largest relative error to each target")
+    p.add_argument("--max-runs", type=int, default=8, help="3D runs at most (0: the reduced model only)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="FreeFEM processes at once (the 3D runs of a finite-difference Jacobian run together)")
+    p.add_argument("--no-pictures", action="store_true", help="no shape.png per 3D run")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_design)
     return parser
 
 

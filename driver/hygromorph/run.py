@@ -135,6 +135,18 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             summary[key] = int(result[key])
     if "newton_iterations_path" in result:
         summary["newton_iterations"] = int(result["newton_iterations_path"] + result["newton_iterations_final"])
+    if "guess_used" in result:
+        # solver.start = "reduced": the full-load attempt from the reduced model's shape (counted in
+        # newton_iterations_path), and whether the run kept it or fell back to the load path
+        summary["start_used"] = "reduced" if result["guess_used"] else "path"
+        summary["newton_iterations_guess"] = int(result["newton_iterations_guess"])
+        summary["guess"] = {"newton_status": int(result["guess_status"]),
+                            "curvature": result["guess_k1"], "twist": result["guess_tau"],
+                            "converged_curvature": result["guess_converged_k1"],
+                            "converged_twist": result["guess_converged_tau"],
+                            "tip_shift_over_length": result["guess_tip_shift"]}
+    elif "newton_iterations_path" in result and scene["load"]["kind"] != "transient":
+        summary["start_used"] = "path"
     for key in ("time_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
         if key in result:
             summary[key] = int(result[key])
@@ -225,6 +237,23 @@ def write_series(raw: Path, out: Path, scene: dict[str, Any]) -> pd.DataFrame:
     return frames
 
 
+def guess_arguments(scene: dict[str, Any]) -> list[str]:
+    """solver.start = "reduced": the reduced model's shape (reduced.estimate) as FreeFEM's -hm_guess_* flags (SI),
+    the start of steady.edp's full-load Newton attempt (edp/hm_shape_guess.idp); none for "path"."""
+    if scene["solver"].get("start", "path") != "reduced" or scene["boundary"]["support"] != "clamp":
+        return []
+    from .reduced import CLAMP_LAYER, estimate
+    e = estimate(scene)
+    g = scene["geometry"]
+    k1, tau, kw = e["curvature"][0], e["twist"], e["width_curvature"]
+    # over the clamp layer the mid-line bends without twisting; with the helix's k1 (a kink in k1 there
+    # cost fig3b 5 more iterations), but with the clamp's own k1 on a barrel, whose bend is all there
+    barrel = abs(kw) > 3 * max(abs(k1), abs(tau))
+    values = {"k1": k1, "tau": tau, "width_curvature": kw, "clamp_k1": e["clamp_curvature"] if barrel else k1,
+              "clamp_layer": min(CLAMP_LAYER * g["width"], g["length"]), "stretch": e["midline_stretch"]}
+    return [arg for name, value in values.items() for arg in (f"-hm_guess_{name}", repr(float(value)))]
+
+
 def script_for(scene: dict[str, Any], mode: str | None = None) -> str:
     """The edp/ script that solves a resolved scene (mode: its transient mode, found when None)."""
     if mode is None:
@@ -265,6 +294,8 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
     args = freefem_arguments(solved) + mesh_args + ["-hm_output_dir", str(raw)]
     if mode == "quasi-static":
         args += ["-hm_output_step_lines", "1"]
+    elif mode == "steady":
+        args += guess_arguments(solved)
     error = ""
     try:
         ff = run_script(script, args, raw, out / "log.txt", progress)

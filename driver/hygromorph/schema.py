@@ -145,6 +145,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_steps": Key(int, 400, "", "load steps (accepted and rejected) before the run gives up", low=1, high=100000),
         "predictor": Key(str, "corotational", doc="predictor of each load step",
                          choices=("corotational", "secant", "none")),
+        "start": Key(str, "path", doc="steady scenes: where Newton starts, the flat strip followed along the load path "
+                     "(path), or first a full-load solve from the reduced model's shape (reduced: `hygromorph estimate`'s "
+                     "helix or roll; the run falls back to the path when that solve does not converge within a few "
+                     "iterations or ends on another branch; summary.json's start_used says which)",
+                     choices=("path", "reduced")),
         "predictor_stations": Key(int, 100, "", "stations along the strip for the corotational predictor", low=4, high=10000),
         "line_search": Key(str, "energy", doc="Newton line search: accept a step that lowers the energy or the residual "
                            "(energy), or the residual only (residual)", choices=("energy", "residual")),
@@ -183,9 +188,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 
-# Quality presets: the mesh (elements along the length, across the width, through each layer),
-# the element order, the refinement of the final mesh and the mesh of the load path (steady
-# scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
 # Relative humidity as users think of it: a key that may stand instead of a chemical potential,
 # mu = R T ln(RH) with the scene's environment.gas_constant and temperature. A resolved scene holds
 # the chemical potential only (one identity whichever form was given); summary.json reports both.
@@ -202,6 +204,9 @@ HUMIDITY_KEYS: dict[tuple[str, str], tuple[Key, str]] = {
 # the paper's 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
 QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
                 "path_elements_length", "path_elements_width")
+# Quality presets: the mesh (elements along the length, across the width, through each layer),
+# the element order, the refinement of the final mesh and the mesh of the load path (steady
+# scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
 _LAYERS = {"elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1}
 QUALITY: dict[str, dict[str, int]] = {
     "draft": {"elements_length": 20, "elements_width": 2, **_LAYERS, "path_elements_length": 0, "path_elements_width": 0},

@@ -21,7 +21,7 @@ The Python API (docs/api.md; the same code paths as the `hygromorph` command):
 """
 __version__ = "0.1.0"
 
-# The submodules run.py, sweep/ and design.py are loaded before the functions run, sweep and design
+# The submodules run.py, sweep/ and design/ are loaded before the functions run, sweep and design
 # take their names in this package: loading a submodule later would rebind hygromorph.run /
 # hygromorph.sweep / hygromorph.design to it. (Their contents: `from hygromorph.run import
 # run_scene`, or importlib.import_module.)

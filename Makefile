@@ -69,7 +69,8 @@ accuracy: setup
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
 # not a test: about 30 minutes on 2 cores, the 459k-dof level 11 of them (docs/performance.md); one run at a
 # time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard preset of the
-# eight steady paper scenes; LADDER=fine: their fine preset; LADDER=large: the levels of 60k dofs
+# eight steady paper scenes; LADDER=start: the same started from the reduced model (the default)
+# and from the load path; LADDER=fine: their fine preset; LADDER=large: the levels of 60k dofs
 # and more (assembly against factorisation). A LADDER other than the full one
 # writes bench/LADDER/.
 .PHONY: bench

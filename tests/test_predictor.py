@@ -31,13 +31,17 @@ def small_scene(**solver) -> dict:
     return resolve(raw)
 
 
-def test_the_default_start_is_the_load_path_and_leaves_the_scene_hash_unchanged():
-    assert SCHEMA["solver"]["start"].default == "path"
-    scene = small_scene()
-    assert guess_arguments(scene) == []
-    without = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scene.items()}
-    del without["solver"]["start"]
-    assert scene_hash(scene, "x") == scene_hash(without, "x")
+def test_the_default_start_is_the_reduced_model_and_the_path_is_a_scene_of_its_own():
+    assert SCHEMA["solver"]["start"].default == "reduced"
+    assert guess_arguments(small_scene(start="path")) == []
+    assert scene_hash(small_scene(), "x") != scene_hash(small_scene(start="path"), "x"), \
+        "runs from the load path, cached before the default changed, are not taken for runs from the guess"
+
+
+def test_no_guess_is_made_where_the_reduced_model_does_not_apply():
+    free = tomllib.loads(SMALL_SCENE)
+    free["boundary"] = {"support": "free"}
+    assert guess_arguments(resolve(free)) == []
 
 
 def test_the_driver_passes_the_reduced_estimate_as_guess_flags():
@@ -81,7 +85,7 @@ def _run(tmp_path, name, scene):
 
 @pytest.fixture(scope="module")
 def small_path(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("predictor"), "path", small_scene())
+    return _run(tmp_path_factory.mktemp("predictor"), "path", small_scene(start="path"))
 
 
 def _same_tip(a, b, rel=1e-6):

@@ -23,7 +23,8 @@ def hygromorph(*args: str, env: dict | None = None) -> subprocess.CompletedProce
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("small")
-    (tmp / "small.toml").write_text(SMALL)
+    # on the load path: test_the_clamp_stays_clamped_along_the_whole_load_path inspects its steps
+    (tmp / "small.toml").write_text(SMALL + '\n[solver]\nstart = "path"\n')
     proc = hygromorph("run", str(tmp / "small.toml"), "--out", str(tmp / "out"), "--quiet")
     assert proc.returncode == 0, proc.stderr
     return tmp / "out", proc
@@ -130,7 +131,7 @@ def test_a_load_path_on_a_coarser_mesh_ends_at_the_same_shape_as_the_path_on_the
     path = "path_elements_length = 6\npath_elements_width = 2\n"
     base = SMALL.split("[mesh]")[0]
     summaries = {}
-    for name, extra in (("direct", ""), ("path", path), ("restart", path + "[solver]\nfinal_max_iterations = 1\n")):
+    for name, extra in (("direct", ""), ("path", path), ("restart", path + "[solver]\nfinal_max_iterations = 1\nstart = \"path\"\n")):
         (tmp_path / f"{name}.toml").write_text(base + mesh + extra)
         proc = hygromorph("run", str(tmp_path / f"{name}.toml"), "--out", str(tmp_path / name), "--quiet")
         assert proc.returncode == 0, proc.stderr

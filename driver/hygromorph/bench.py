@@ -91,6 +91,11 @@ GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1
 # its own (Newton iterations on each reported separately).
 NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
                for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
+# The same levels started on the load path from the flat strip (solver.start = "path", the
+# default before 18 Dec) beside the default start from the reduced model's shape: what the
+# predictor saves, scene by scene (`make bench LADDER=start`).
+NESTED_PATH = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), overrides=('solver.start="path"',), tag="standard path")
+                    for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # The fine preset of the same scenes (twice standard's elements along the length, the same path):
 # whether the full-load iterations on the final mesh grow with it. Not in the paper ladder (about
 # an hour on this machine).
@@ -105,7 +110,7 @@ LADDER: tuple[Level, ...] = (
     Level("fig3a", 3, 20, 2, 1), Level("fig3a", 3, 40, 4, 1), Level("fig3a", 3, 40, 4, 2), Level("fig3a", 2, 40, 4, 1),
     Level("fig3b", 3, 20, 2, 1), Level("fig3b", 3, 40, 4, 1), Level("fig3b", 2, 40, 4, 1),
     Level("fig5a", 3, 20, 2, 1),
-    *NESTED, *CHORD,
+    *NESTED, *NESTED_PATH, *CHORD,
     Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"), Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"),
 )
 QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2, 1),
@@ -117,7 +122,8 @@ QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2
 LARGE: tuple[Level, ...] = (Level("fig3a", 3, 40, 4, 2), Level("fig3a", 3, 80, 4, 2, overrides=GENTLE, tag="gentle"),
                             Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"),
                             Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"))
-LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "fine": FINE, "large": LARGE}
+LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "start": (*NESTED, *NESTED_PATH), "fine": FINE,
+           "large": LARGE}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
            "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "cpu_s", "wall_s",

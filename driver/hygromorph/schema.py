@@ -145,7 +145,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_steps": Key(int, 400, "", "load steps (accepted and rejected) before the run gives up", low=1, high=100000),
         "predictor": Key(str, "corotational", doc="predictor of each load step",
                          choices=("corotational", "secant", "none")),
-        "start": Key(str, "path", doc="steady scenes: where Newton starts, the flat strip followed along the load path "
+        "start": Key(str, "reduced", doc="steady scenes: where Newton starts, the flat strip followed along the load path "
                      "(path), or first a full-load solve from the reduced model's shape (reduced: `hygromorph estimate`'s "
                      "helix or roll; the run falls back to the path when that solve does not converge within a few "
                      "iterations or ends on another branch; summary.json's start_used says which)",
@@ -176,6 +176,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               choices=("auto", "coupled", "quasi-static")),
         "time_tolerance": Key(float, 1e-3, "", "transient: local error per time step (backward Euler), on mu relative "
                               "to |mu_ext - mu0| and on J relative to its free-swelling change", low=1e-8, high=0.5),
+        "time_scheme": Key(str, "bdf1", doc="transient, coupled: time integration, bdf1 (backward Euler) or bdf2 "
+                           "(variable-step second-order BDF; backward Euler on the first step and the first step after "
+                           "a step of mu_ext or the end of a ramp)", choices=("bdf1", "bdf2")),
         "initial_time_step": positive(1.0, "s", "transient: first time step", high=1e9),
         "min_time_step": positive(1e-6, "s", "transient: smallest time step before the run gives up", high=1e9),
         "max_time_step": positive(600.0, "s", "transient: largest time step", high=1e10),
@@ -201,12 +204,12 @@ HUMIDITY_KEYS: dict[tuple[str, str], tuple[Key, str]] = {
             "mu0 = R T ln(RH)", low=0.0, low_open=True, high=1.0), "mu0"),
 }
 
-# the paper's 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
-QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
-                "path_elements_length", "path_elements_width")
 # Quality presets: the mesh (elements along the length, across the width, through each layer),
 # the element order, the refinement of the final mesh and the mesh of the load path (steady
 # scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
+# the paper's 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
+QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
+                "path_elements_length", "path_elements_width")
 _LAYERS = {"elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1}
 QUALITY: dict[str, dict[str, int]] = {
     "draft": {"elements_length": 20, "elements_width": 2, **_LAYERS, "path_elements_length": 0, "path_elements_width": 0},
@@ -216,9 +219,10 @@ QUALITY: dict[str, dict[str, int]] = {
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.
-# (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30.)
+# (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30;
+# solver.start on 18 Dec, when its default became "reduced".)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
-                                                  ("solver", "mu_stabilisation"))
+                                                  ("solver", "mu_stabilisation"), ("solver", "time_scheme"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -151,14 +151,15 @@ def test_load_result_of_a_folder_without_a_run_raises_the_message_show_prints(tm
 @pytest.mark.cost(4)
 def test_a_run_that_does_not_converge_raises_not_converged_carrying_what_was_computed(small_file):
     # solver.max_steps = 1 stops the load continuation at load fraction 0.01: the CLI exits 3
-    scene = hygromorph.Scene.load(small_file).set("solver.max_steps", 1)
+    scene = hygromorph.Scene.load(small_file).set("solver.max_steps", 1).set("solver.start", "path")
     with pytest.raises(hygromorph.NotConverged) as err:
         hygromorph.run(scene, out=small_file.parent / "api")
     result = err.value.result
     assert isinstance(err.value, hygromorph.HygromorphError) and not result.converged
     assert result.summary["error"] in str(err.value) and "solver.max_steps" in str(err.value)
     assert result.summary["load_fraction"] < 1 and len(result.history) >= 1
-    proc = cli("run", str(small_file), "--set", "solver.max_steps=1", "--out", "cli", "--quiet", cwd=small_file.parent)
+    proc = cli("run", str(small_file), "--set", "solver.max_steps=1", "--set", 'solver.start="path"', "--out", "cli",
+               "--quiet", cwd=small_file.parent)
     assert proc.returncode == 3
     assert proc.stderr.strip() == f"hygromorph: error: {str(err.value).replace('/api/', '/cli/')}"
 
@@ -205,6 +206,7 @@ base = "small.toml"
 [zip]
 "layers.top.fiber_angle" = [45.0, 0.0]
 "solver.max_steps" = [400, 1]
+"solver.start" = ["path", "path"]
 """
 
 

@@ -95,7 +95,9 @@ def test_show_prints_the_summary(small_run):
 
 
 def test_a_run_that_does_not_converge_says_why_and_keeps_its_history(tmp_path):
-    (tmp_path / "small.toml").write_text(SMALL + "\n[solver]\nmax_steps = 2\n")
+    # on the load path, which 2 load steps cannot follow to the full load (from the reduced model's
+    # shape the small strip converges in one)
+    (tmp_path / "small.toml").write_text(SMALL + '\n[solver]\nmax_steps = 2\nstart = "path"\n')
     proc = hygromorph("run", str(tmp_path / "small.toml"), "--out", str(tmp_path / "out"), "--quiet")
     assert proc.returncode == 3
     assert "solver.max_steps" in proc.stderr

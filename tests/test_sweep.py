@@ -30,6 +30,8 @@ fiber_angle = 0.0
 kind = "target"
 lambda_par = 1.001
 lambda_perp = 1.0
+[solver]
+start = "path"  # on the load path: solver.max_steps = 2 then stops the points that bend most
 [mesh]
 quality = "custom"
 elements_length = 4

@@ -2,7 +2,8 @@
 BDF2 converges at second order in time (the confined layer against Crank's series, the bending
 strip against a fine-step reference), keeps the water balance of its discrete rate, stays as
 bounded as backward Euler after a step of mu_ext, and at the default time tolerance is at least as
-accurate as backward Euler (solver.time_scheme = "bdf1", the default) in fewer steps."""
+accurate as backward Euler (solver.time_scheme = "bdf1") in fewer steps, and holds a time tolerance
+far below the default's, where the stored states' Newton error would otherwise floor its estimate."""
 from __future__ import annotations
 
 import numpy as np
@@ -279,3 +280,15 @@ def test_a_step_of_mu_ext_on_the_clamped_strip_goes_through_the_homotopy_with_bd
     # scheme, sets the balance here (5e-7 on 18 Dec; 1e-12 at 1e-10, the test above)
     water = (history["water_mol"] - history["uptake_mol"]).abs() / history["water_mol"].abs()
     assert water.max() < 1e-5
+
+
+@pytest.mark.cost(12)
+def test_a_time_tolerance_far_below_the_default_holds_with_bdf2(tmp_path):
+    """time_tolerance = 1e-5 with the default path tolerance (1e-6): BDF2's steps are solved to at most
+    1e-2 time_tolerance, so the stored states' Newton error does not floor the estimate. Without that rule
+    the step collapsed after the ramp's kink (51 rejections, stalled at t = 2.016 s)."""
+    scene = {**STEP_SCENE, "solver": {"initial_time_step": 0.01, "time_tolerance": 1e-5, "transient_mode": "coupled",
+                                      "time_scheme": "bdf2"}, "load": {**STEP_SCENE["load"], "end_time": 4.0}}
+    summary = run_scene(resolve(scene), tmp_path / "tight", render=False)
+    assert summary["converged"] and summary["time_reached"] == pytest.approx(4.0)
+    assert summary["rejected_steps"] <= 10, summary["rejected_steps"]

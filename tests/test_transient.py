@@ -140,8 +140,11 @@ def both_modes(request, tmp_path_factory):
 
     raw = load_scene_file(REPO / "cases" / f"{request.param}.toml")
     runs = {}
+    # coupled states every 10 s at most along the 600 s ramp, so that the path between them is resolved
+    # for the comparison: BDF2's steps alone grow to 170 s there (11 steps on Fig. 6), and interpolating
+    # between them errs by 1.3 % of the tip, with 30 s steps by 0.5 % (the states themselves agree)
     for mode in ("coupled", "quasi-static"):
-        scene = resolve(apply_overrides(raw, SHORT_STRIP + [f'solver.transient_mode="{mode}"']))
+        scene = resolve(apply_overrides(raw, SHORT_STRIP + [f'solver.transient_mode="{mode}"', "solver.max_time_step=10.0"]))
         out = tmp_path_factory.mktemp(f"{request.param}-{mode}")
         runs[mode] = (run_scene(scene, out, render=False), pd.read_csv(out / "history.csv"))
         runs[mode + " folder"] = out
@@ -204,7 +207,7 @@ def fixed_step_runs(tmp_path_factory):
     results = {}
     for dt in TIME_STEPS:
         scene = dict(STEP_SCENE, solver={"initial_time_step": dt, "max_time_step": dt, "time_tolerance": 0.5,
-                                         "transient_mode": "coupled"},
+                                         "transient_mode": "coupled", "time_scheme": "bdf1"},
                      load=dict(STEP_SCENE["load"], end_time=1.0), output={"frames": 2})
         out = tmp_path_factory.mktemp(f"dt{dt}")
         results[dt] = run_scene(resolve(scene), out, render=False)

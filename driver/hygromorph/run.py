@@ -38,7 +38,7 @@ UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
     "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
     "mu0": "J/mol", "mu_ext": "J/mol", "relative_humidity0": "", "relative_humidity": "",
-    "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "timings": "s (the *_cpu_s entries)",
+    "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "flux_mol": "mol", "rate_mol": "mol", "timings": "s (the *_cpu_s entries)",
 }
 
 
@@ -147,11 +147,11 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
                             "tip_shift_over_length": result["guess_tip_shift"]}
     elif "newton_iterations_path" in result and scene["load"]["kind"] != "transient":
         summary["start_used"] = "path"
-    for key in ("time_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
+    for key in ("time_steps", "time_order_2_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
         if key in result:
             summary[key] = int(result[key])
     for key in ("relative_residual", "min_det_F", "max_strain", "elastic_energy", "time_reached", "water_mol",
-                "uptake_mol", "cpu_s"):
+                "uptake_mol", "flux_mol", "rate_mol", "cpu_s"):
         if key in result:
             summary[key] = result[key]
     if "path_assembly_cpu_s" in result:

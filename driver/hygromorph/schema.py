@@ -174,11 +174,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "sequence of steady solves at mu_ext(t), for ramps and steps), or auto (quasi-static "
                               "when the diffusion time h_top^2/D is below 1e-3 of the ramp time)",
                               choices=("auto", "coupled", "quasi-static")),
-        "time_tolerance": Key(float, 1e-3, "", "transient: local error per time step (backward Euler), on mu relative "
+        "time_tolerance": Key(float, 1e-3, "", "transient: local error per time step (of the time scheme), on mu relative "
                               "to |mu_ext - mu0| and on J relative to its free-swelling change", low=1e-8, high=0.5),
-        "time_scheme": Key(str, "bdf1", doc="transient, coupled: time integration, bdf1 (backward Euler) or bdf2 "
-                           "(variable-step second-order BDF; backward Euler on the first step and the first step after "
-                           "a step of mu_ext or the end of a ramp)", choices=("bdf1", "bdf2")),
+        "time_scheme": Key(str, "bdf2", doc="transient, coupled: time integration, bdf2 (variable-step second-order "
+                           "BDF; backward Euler on the first step and the first step after a step of mu_ext or the end "
+                           "of a ramp; its steps are solved to at most 1e-2 time_tolerance) or bdf1 (backward Euler)",
+                           choices=("bdf2", "bdf1")),
         "initial_time_step": positive(1.0, "s", "transient: first time step", high=1e9),
         "min_time_step": positive(1e-6, "s", "transient: smallest time step before the run gives up", high=1e9),
         "max_time_step": positive(600.0, "s", "transient: largest time step", high=1e10),
@@ -220,9 +221,9 @@ QUALITY: dict[str, dict[str, int]] = {
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.
 # (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30;
-# solver.start on 18 Dec, when its default became "reduced".)
+# solver.start and solver.time_scheme on 18 Dec, when their defaults became "reduced" and "bdf2".)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
-                                                  ("solver", "mu_stabilisation"), ("solver", "time_scheme"))
+                                                  ("solver", "mu_stabilisation"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -121,3 +121,13 @@ def test_a_poor_guess_falls_back_to_the_path_reaches_its_tip_and_summary_records
     guess = fallback["guess"]
     assert math.copysign(1, guess["curvature"]) != math.copysign(1, small_path["curvature"][0])
     assert _same_tip(fallback, small_path), (fallback["tip_displacement"], small_path["tip_displacement"])
+
+
+def test_a_scene_the_reduced_model_cannot_estimate_follows_the_path_without_a_guess(monkeypatch):
+    import hygromorph.reduced as reduced
+
+    def fails(scene):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(reduced, "estimate", fails)
+    assert guess_arguments(small_scene()) == []

@@ -245,3 +245,14 @@ def test_passive_top_on_active_bottom_bends_the_other_way():
                      "load": {"kind": "target", "lambda_par": 1.04, "lambda_perp": 1.0}})
     assert estimate(scene)["curvature"][0] < 0
     assert math.isfinite(estimate(scene)["twist"])
+
+
+def test_an_isotropic_natural_curvature_is_estimated_without_a_singular_solve():
+    """A passive top on the default active bottom (anisotropy 0): a spherical natural curvature, whose
+    uniform-curvature strip has a nearly singular Hessian in its Newton solve; the estimate warns."""
+    from hygromorph.reduced import estimate
+    from hygromorph.scene import resolve
+
+    e = estimate(resolve({"layers": {"top": {"model": "passive"}, "bottom": {"model": "active"}},
+                          "load": {"kind": "steady", "mu_ext": -30.0}}))
+    assert all(np.isfinite(e["tip_displacement"])) and any("spherical" in w for w in e.get("warnings", []))

@@ -180,8 +180,8 @@ def strip_curvature(ABD: np.ndarray, NM0: np.ndarray, width: float) -> tuple[np.
             dg = np.array([k[1], k[0], -k[2] / 2])
             grad = Ds @ (k - k0) + stiff * g * dg
             hess = Ds + stiff * (np.outer(dg, dg) + g * _HESS_DET)
-            shift = 0.0  # Levenberg shift until the Hessian is positive definite
-            while np.linalg.eigvalsh(hess + shift * np.eye(3)).min() <= 0:
+            shift = 0.0  # Levenberg shift until the Hessian is positive definite, and not nearly singular
+            while np.linalg.eigvalsh(hess + shift * np.eye(3)).min() <= 1e-12 * np.abs(hess).max():
                 shift = max(2 * shift, 1e-8 * np.abs(hess).max())
             step = -np.linalg.solve(hess + shift * np.eye(3), grad)
             t, f0 = 1.0, energy(k)

@@ -243,7 +243,11 @@ def guess_arguments(scene: dict[str, Any]) -> list[str]:
     if scene["solver"].get("start", "path") != "reduced" or scene["boundary"]["support"] != "clamp":
         return []
     from .reduced import CLAMP_LAYER, estimate
-    e = estimate(scene)
+    from .swelling import SwellingError
+    try:
+        e = estimate(scene)
+    except (SwellingError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+        return []  # no reduced shape for this scene: the load path, as with start = "path"
     g = scene["geometry"]
     k1, tau, kw = e["curvature"][0], e["twist"], e["width_curvature"]
     # over the clamp layer the mid-line bends without twisting; with the helix's k1 (a kink in k1 there

@@ -1,4 +1,4 @@
-"""Command line: hygromorph run | material | keys | show | figures | sweep | table | accuracy | design.
+"""Command line: hygromorph run | estimate | material | keys | show | figures | sweep | table | accuracy | design.
 
 Exit codes: 0 success, 1 environment or FreeFEM failure (FreeFem++ or a plugin missing, an output
 folder that cannot be written, a full disk, a FreeFEM crash), 2 bad input (nothing launched),
@@ -138,6 +138,8 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("path_dofs", "unknowns of the mesh the load path was followed on"),
         ("element_order", "polynomial order of the displacement"),
         ("nested", "1: load path on a coarser base mesh (or lower order), one full-load solve on the final one"),
+        ("start_used", "reduced: Newton at full load from the reduced model's shape; path: the load path"),
+        ("newton_iterations_guess", "Newton iterations from the reduced model's shape (in newton_iterations_path)"),
         ("load_steps", "accepted load steps"),
         ("rejected_steps", "load steps cut and retried"),
         ("newton_iterations", "Newton iterations in all"),

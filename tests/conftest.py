@@ -95,6 +95,37 @@ def freefem_processes(marker: str) -> list[int]:
     return pids
 
 
+def confined_layer_linearised(scene: dict) -> tuple[float, float]:
+    """The confined active layer after a small step of mu_ext, linearised at mu0: its effective
+    diffusivity D_eff (m^2/s) and its final uptake alpha dmu V / Omega (mol). The vertical stress
+    S_c33 = C3333 eps - (C3311 l_par' + (C3322 + C3333) l_perp') dmu = 0 gives J - 1 = alpha dmu
+    (fiber frame, l' = d lambda / d mu, from hygromorph material by central differences)."""
+    from hygromorph.material import material_table
+
+    mu0, dmu = scene["environment"]["mu0"], scene["load"]["mu_ext"] - scene["environment"]["mu0"]
+    table = material_table(scene, [mu0 - 0.01, mu0, mu0 + 0.01])
+    dlpar = (table["lambda_par"].iloc[2] - table["lambda_par"].iloc[0]) / 0.02
+    dlperp = (table["lambda_perp"].iloc[2] - table["lambda_perp"].iloc[0]) / 0.02
+    c = table.iloc[1]
+    alpha = (c["C3311"] * dlpar + (c["C3322"] + c["C3333"]) * dlperp) / c["C3333"]
+    j0 = c["lambda0_par"] * c["lambda0_perp"] ** 2
+    env, g = scene["environment"], scene["geometry"]
+    d_eff = scene["layers"]["top"]["diffusivity"] * (1 - 1 / j0) / (env["gas_constant"] * env["temperature"] * alpha)
+    volume = g["length"] * g["width"] * g["thickness_top"]
+    return float(d_eff), float(alpha * dmu * volume / env["molar_volume"])
+
+
+def crank_uptake_fraction(d_eff: float, h: float, t, terms: int = 2000):
+    """Crank's series for the uptake fraction M(t)/M_inf of a layer of thickness h sealed on one face
+    (eq. 4.18), at the times t (a number or an array)."""
+    import numpy as np
+
+    n = np.arange(terms)[:, None]
+    times = np.atleast_1d(np.asarray(t, dtype=float))[None, :]
+    fraction = 1 - (8 / ((2 * n + 1) ** 2 * np.pi ** 2) * np.exp(-((2 * n + 1) ** 2) * np.pi ** 2 * d_eff * times / h ** 2)).sum(axis=0)
+    return fraction if np.ndim(t) else float(fraction[0])
+
+
 def run_check(script: str, args: list[str], workdir: Path) -> None:
     """Runs an edp/ script; fails the test with the end of its log if it does not exit cleanly."""
     log = workdir / f"{Path(script).stem}.log"

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import confined_layer_linearised, crank_uptake_fraction
 from hygromorph.run import run_scene
 from hygromorph.scene import resolve
 
@@ -80,22 +81,8 @@ def confined_fixed(tmp_path_factory):
 
 def crank_fraction(scene: dict, t: float) -> tuple[float, float]:
     """Crank's uptake fraction M(t)/M_inf of the confined layer (eq. 4.18) and the linearised M_inf (mol)."""
-    from hygromorph.material import material_table
-
-    mu0, dmu = scene["environment"]["mu0"], scene["load"]["mu_ext"] - scene["environment"]["mu0"]
-    table = material_table(scene, [mu0 - 0.01, mu0, mu0 + 0.01])
-    dlpar = (table["lambda_par"].iloc[2] - table["lambda_par"].iloc[0]) / 0.02
-    dlperp = (table["lambda_perp"].iloc[2] - table["lambda_perp"].iloc[0]) / 0.02
-    c = table.iloc[1]
-    alpha = (c["C3311"] * dlpar + (c["C3322"] + c["C3333"]) * dlperp) / c["C3333"]
-    j0 = c["lambda0_par"] * c["lambda0_perp"] ** 2
-    env = scene["environment"]
-    d_eff = scene["layers"]["top"]["diffusivity"] * (1 - 1 / j0) / (env["gas_constant"] * env["temperature"] * alpha)
-    h = scene["geometry"]["thickness_top"]
-    volume = scene["geometry"]["length"] * scene["geometry"]["width"] * h
-    n = np.arange(2000)
-    fraction = 1 - np.sum(8 / ((2 * n + 1) ** 2 * np.pi ** 2) * np.exp(-((2 * n + 1) ** 2) * np.pi ** 2 * d_eff * t / h ** 2))
-    return float(fraction), alpha * dmu * volume / env["molar_volume"]
+    d_eff, water_inf = confined_layer_linearised(scene)
+    return crank_uptake_fraction(d_eff, scene["geometry"]["thickness_top"], t), water_inf
 
 
 @pytest.mark.cost(12)

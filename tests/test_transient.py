@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import QUADRATIC_CONSTANT, run_check
+from conftest import QUADRATIC_CONSTANT, confined_layer_linearised, crank_uptake_fraction, run_check
 from hygromorph.run import run_scene
 from hygromorph.scene import resolve
 
@@ -254,29 +254,16 @@ CONFINED = {
 def test_confined_layer_takes_up_water_as_the_fickian_series_with_the_derived_diffusivity(tmp_path):
     """Uptake fraction within 0.01 of the series for t > 0.02 h^2/D_eff (the first instants need a
     finer mesh at the faces), and the final uptake within 1 % of the linearised alpha dmu V / Omega."""
-    from hygromorph.material import material_table
-
     scene = resolve(CONFINED)
     summary = run_scene(scene, tmp_path, render=False)
     assert summary["converged"] and summary["settled"], summary.get("error")
-    mu0, dmu = scene["environment"]["mu0"], CONFINED["load"]["mu_ext"] - scene["environment"]["mu0"]
-    table = material_table(scene, [mu0 - 0.01, mu0, mu0 + 0.01])
-    dlpar = (table["lambda_par"].iloc[2] - table["lambda_par"].iloc[0]) / 0.02
-    dlperp = (table["lambda_perp"].iloc[2] - table["lambda_perp"].iloc[0]) / 0.02
-    c = table.iloc[1]
-    alpha = (c["C3311"] * dlpar + (c["C3322"] + c["C3333"]) * dlperp) / c["C3333"]
-    j0 = c["lambda0_par"] * c["lambda0_perp"] ** 2
-    env = scene["environment"]
-    d_eff = scene["layers"]["top"]["diffusivity"] * (1 - 1 / j0) / (env["gas_constant"] * env["temperature"] * alpha)
+    d_eff, water_inf = confined_layer_linearised(scene)
     h = scene["geometry"]["thickness_top"]
-    volume = scene["geometry"]["length"] * scene["geometry"]["width"] * h
-    assert summary["water_mol"] == pytest.approx(alpha * dmu * volume / env["molar_volume"], rel=0.01)
+    assert summary["water_mol"] == pytest.approx(water_inf, rel=0.01)
 
     history = pd.read_csv(tmp_path / "history.csv")
     t = history["t"].to_numpy()
-    n = np.arange(200)[:, None]
-    exact = 1 - (8 / ((2 * n + 1) ** 2 * np.pi ** 2)
-                 * np.exp(-((2 * n + 1) ** 2) * np.pi ** 2 * d_eff * t[None, :] / h ** 2)).sum(axis=0)
+    exact = crank_uptake_fraction(d_eff, h, t, terms=200)
     numerical = history["water_mol"].to_numpy() / history["water_mol"].iloc[-1]
     late = t > 0.02 * h ** 2 / d_eff
     assert late.sum() > 20

@@ -188,7 +188,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
-        "frames": Key(int, 12, "", "transient: states saved for ParaView (series.pvd), evenly spaced in time", low=2, high=10000),
+        "frames": Key(int, 12, "", "transient: states saved for ParaView (series.pvd), evenly spaced in time over a "
+                      "ramp (over the run for a step or a cycle), then at doubling times while it settles, and the "
+                      "last state", low=2, high=10000),
     },
 }
 

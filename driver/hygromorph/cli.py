@@ -140,12 +140,14 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("nested", "1: load path on a coarser base mesh (or lower order), one full-load solve on the final one"),
         ("start_used", "reduced: Newton at full load from the reduced model's shape; path: the load path"),
         ("newton_iterations_guess", "Newton iterations from the reduced model's shape (in newton_iterations_path)"),
+        ("guess", "the reduced start: Newton status, curvature and twist asked and reached, tip shift"),
         ("load_steps", "accepted load steps"),
         ("rejected_steps", "load steps cut and retried"),
         ("newton_iterations", "Newton iterations in all"),
         ("newton_iterations_path", "on the load path"),
         ("newton_iterations_final", "on the final mesh"),
         ("factorizations", "tangent factorisations"),
+        ("timings", "CPU s of residuals, assemblies, factorisations and updates, per mesh level"),
         ("error", "what went wrong"),
     )),
     ("transient", (
@@ -189,6 +191,8 @@ def _format_value(value: Any, unit: str) -> tuple[str, str]:
             return str(v)
         return "-" if v is None else str(v)
 
+    if isinstance(value, dict):  # a block of details (timings, the reduced start): too long for a line
+        return f"{len(value)} entries in summary.json", ""
     if isinstance(value, list):
         return "(" + ", ".join(one(v) for v in value) + ")", shown_unit
     if value is None:

@@ -74,10 +74,21 @@ def test_every_readme_command_is_tested_or_marked_as_a_benchmark_with_its_time()
             assert "|" not in command and "&&" not in command and not command.startswith("$"), command
 
 
+# Notes a clone of the repository does not have (the pattern built from parts, so that this file
+# does not name them itself)
+OUTSIDE = re.compile("|".join(re.escape(p) for p in ("../" + "shared", "MODEL" + ".md", "shared" + "/paper")))
+
+
 def test_the_readme_stays_a_page_a_new_user_reads_in_minutes():
     lines = README.read_text().splitlines()
     assert len(lines) <= 330, f"README.md has {len(lines)} lines; move the depth into docs/"
-    assert not re.search(r"\.\./shared|MODEL\.md|shared/paper", README.read_text())
+
+
+def test_nothing_in_the_repository_points_at_notes_a_clone_does_not_have():
+    tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    pointing = [name for name in tracked if (REPO / name).suffix not in (".png", ".gif", ".msh")
+                and OUTSIDE.search((REPO / name).read_text(errors="replace"))]
+    assert not pointing, f"these files point outside the repository: {pointing}"
 
 
 @pytest.fixture(scope="module")

@@ -11,34 +11,14 @@ import pandas as pd
 import pytest
 
 from conftest import confined_layer_linearised, crank_uptake_fraction
+from test_transient import CONFINED, STEP_SCENE as TRANSIENT_STEP_SCENE
 from hygromorph.run import run_scene
 from hygromorph.scene import resolve
 
-# The scenes of tests/test_transient.py (copied, so that either file may change its own).
-# A short strip with slow diffusion (h_top^2 / D = 10 s) and a fast ramp of mu_ext (2 s).
-STEP_SCENE = {
-    "name": "step-wetting",
-    "geometry": {"length": 0.01, "width": 0.002},
-    "layers": {"top": {"model": "active", "fiber_angle": 45.0, "diffusivity": 1e-9}},
-    "load": {"kind": "transient", "profile": "ramp", "ramp_time": 2.0, "mu_ext": -60.0, "end_time": 30.0},
-    "solver": {"initial_time_step": 0.02, "time_tolerance": 1e-2, "path_tolerance": 1e-10},
-    "mesh": {"quality": "custom", "elements_length": 6, "elements_width": 2, "elements_top": 2,
-             "elements_bottom": 1, "order": 2},
-    "output": {"frames": 2},
-}
-# A laterally confined active layer after a small step of mu_ext: one-dimensional swelling, whose
-# uptake is Crank's series with the linearised D_eff (see test_transient.py).
-CONFINED = {
-    "name": "confined",
-    "geometry": {"length": 0.001, "width": 0.001},
-    "boundary": {"support": "confined"},
-    "layers": {"top": {"model": "active", "fiber_angle": 30.0, "diffusivity": 1e-9}},
-    "load": {"kind": "transient", "profile": "step", "mu_ext": -99.0, "end_time": 100.0},
-    "solver": {"initial_time_step": 0.01, "time_tolerance": 1e-3, "transient_mode": "coupled", "settle_tolerance": 1e-4},
-    "mesh": {"quality": "custom", "elements_length": 2, "elements_width": 2, "elements_top": 8, "elements_bottom": 1,
-             "order": 2},
-    "output": {"frames": 2},
-}
+# The scenes of tests/test_transient.py: the short strip with slow diffusion (h_top^2 / D = 10 s)
+# and a fast ramp of mu_ext (2 s), here with two frames; the laterally confined active layer after
+# a small step of mu_ext (one-dimensional swelling, whose uptake is Crank's series).
+STEP_SCENE = {**TRANSIENT_STEP_SCENE, "output": {"frames": 2}}
 STEP_JUMP = {**STEP_SCENE, "name": "step-jump",
              "load": {"kind": "transient", "profile": "step", "mu_ext": -60.0, "end_time": 0.5},
              "solver": {"initial_time_step": 0.01, "time_tolerance": 1e-2, "transient_mode": "coupled",

@@ -330,7 +330,7 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
     running points (each one's FreeFEM is killed and its summary says "interrupted"; a forced rerun
     leaves the previous results) and launch no more. The caller holds the folder's lock (FolderLock).
     """
-    from ..run import write_atomic
+    from ..run import mark_interrupted, write_atomic
 
     out = out.resolve()  # FreeFEM runs inside each point's folder: relative paths would point elsewhere
     runner = runner if runner is not None else open_runner(jobs)
@@ -386,6 +386,8 @@ def run_points(points: list[Point], out: Path, jobs: int | None = None, force: b
                     folder.mkdir(parents=True, exist_ok=True)
                     write_atomic(folder / "summary.json", json.dumps(_failed_summary(point, how), indent=2) + "\n")
                     state = "failed"
+                elif state == "pending":  # stopped before it could record the signal (killed in C code, e.g. gmsh)
+                    mark_interrupted(folder, stop["name"])
                 if how:
                     recover_point(folder)  # a forced rerun that died: drop its staging folder
                 outcome.states[point.hash] = state

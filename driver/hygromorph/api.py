@@ -102,23 +102,24 @@ class Result:
             raise ResultError(f"{path} not written (converged: {self.converged}; {why})")
         return path
 
+    def _table(self, name: str) -> pd.DataFrame:
+        import pandas as pd
+        return pd.read_csv(self._file(name))
+
     @cached_property
     def midline(self) -> pd.DataFrame:
         """midline.csv: the mid-line along X with its frame, curvatures k1, k2 and twist tau (1/m)."""
-        import pandas as pd
-        return pd.read_csv(self._file("midline.csv"))
+        return self._table("midline.csv")
 
     @cached_property
     def history(self) -> pd.DataFrame:
         """history.csv: one row per accepted load (or time) step."""
-        import pandas as pd
-        return pd.read_csv(self._file("history.csv"))
+        return self._table("history.csv")
 
     @cached_property
     def newton(self) -> pd.DataFrame:
         """newton.csv: one row per Newton iteration."""
-        import pandas as pd
-        return pd.read_csv(self._file("newton.csv"))
+        return self._table("newton.csv")
 
     @cached_property
     def mesh(self) -> meshio.Mesh:

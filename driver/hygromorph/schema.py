@@ -186,6 +186,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "settle_tolerance": Key(float, 1e-4, "", "transient: mu has settled when max |mu - mu_ext| <= this times "
                                 "|mu_ext - mu0| (after the ramp)", low=1e-12, high=0.5),
     },
+    "contact": {
+        "self": Key(str, "off", doc="steady scenes: frictionless self-contact of the strip's outer surfaces by a "
+                    "penalty (docs/contact.md); on: from the flat strip on; auto: switched on where the contact-free "
+                    "load path first enters itself, from the last state that did not; off: the strip may pass "
+                    "through itself (self_overlap in summary.json says where)", choices=("off", "auto", "on")),
+        "penalty": positive(10.0, "", "contact penalty over the larger shear modulus: a depth of one contact "
+                            "element's height h_n costs a pressure of penalty * G (docs/contact.md's ladder)",
+                            high=1e6),
+        "exclusion": positive(3.0, "", "surface points closer than this many strip thicknesses in the reference "
+                              "configuration are not tested against each other", high=1e3),
+    },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
         "frames": Key(int, 12, "", "transient: states saved for ParaView (series.pvd), evenly spaced in time over a "
@@ -225,7 +236,8 @@ QUALITY: dict[str, dict[str, int]] = {
 # (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30;
 # solver.start and solver.time_scheme on 18 Dec, when their defaults became "reduced" and "bdf2".)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
-                                                  ("solver", "mu_stabilisation"))
+                                                  ("solver", "mu_stabilisation"), ("contact", "self"),
+                                                  ("contact", "penalty"), ("contact", "exclusion"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -40,7 +40,7 @@ def test_run_writes_every_output_file(small_run):
 def test_summary_has_the_contract_keys_with_units(small_run):
     out, _ = small_run
     s = json.loads((out / "summary.json").read_text())
-    for key in ("tip_displacement", "curvature", "twist", "helix_radius", "helix_pitch", "dofs", "newton_iterations",
+    for key in ("tip_displacement", "curvature", "twist", "helix_radius", "helix_pitch", "error_estimate", "dofs", "newton_iterations",
                 "load_steps", "wall_s", "converged", "freefem_version", "hygromorph_version"):
         assert key in s, key
     assert s["converged"] is True and len(s["tip_displacement"]) == 3

@@ -138,6 +138,7 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("path_dofs", "unknowns of the mesh the load path was followed on"),
         ("element_order", "polynomial order of the displacement"),
         ("nested", "1: load path on a coarser base mesh (or lower order), one full-load solve on the final one"),
+        ("error_estimate", "discretisation error: the path mesh's solution against the final one (Richardson)"),
         ("start_used", "reduced: Newton at full load from the reduced model's shape; path: the load path"),
         ("newton_iterations_guess", "Newton iterations from the reduced model's shape (in newton_iterations_path)"),
         ("guess", "the reduced start: Newton status, curvature and twist asked and reached, tip shift"),
@@ -201,10 +202,38 @@ def _format_value(value: Any, unit: str) -> tuple[str, str]:
 
 
 LONG_TEXT = 40
+# Outputs printed with their estimated error beside them: the key in error_estimate, and what it covers
+ESTIMATE_BESIDE = {"tip_displacement": ("tip_displacement_norm", ""), "curvature": ("curvature_k1", " (k1)"),
+                   "twist": ("twist", "")}
+
+
+def _estimate_beside(key: str, summary: dict[str, Any], unit: str) -> str:
+    """'+- error' of an output with an error estimate (in the unit it is printed in), else ''."""
+    estimate = summary.get("error_estimate")
+    if key not in ESTIMATE_BESIDE or not isinstance(estimate, dict) or estimate.get(ESTIMATE_BESIDE[key][0]) is None:
+        return ""
+    name, which = ESTIMATE_BESIDE[key]
+    scale = 1e3 if unit in SHOWN_IN_MM else 1.0
+    return f"+- {abs(estimate[name]) * scale:.2g}{which}"
+
+
+def _format_estimate(estimate: Any) -> str:
+    """The error_estimate line: its largest relative error against the preset's promise, or why there is none."""
+    if not isinstance(estimate, dict):
+        return "-"
+    if not estimate.get("method"):
+        return f"none: {estimate.get('reason')}"
+    promise = estimate.get("promise")
+    against = (f" ({estimate['quality']} promises {100 * promise:.2g} %)" if promise is not None
+               else f" ({estimate.get('quality')}: no promise)")
+    short = {"tip_displacement": "tip", "curvature_k1": "k1"}
+    orders = ", ".join(f"{short.get(k, k)} {v:g}" for k, v in estimate["orders"].items())
+    return (f"{estimate['method']}: largest {100 * estimate['largest_relative']:.2g} %{against}; "
+            f"r = {estimate['refinement_ratio']:.3g}, p = {orders}")
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """A run's summary as an aligned table: group, name, value, unit (lengths in mm), meaning."""
+    """A run's summary as an aligned table: group, name, value, unit (lengths in mm), estimated error, meaning."""
     units = summary.get("units", {})
     known = {key for _, rows in SUMMARY_GROUPS for key, _ in rows} | {"units", "warnings"}
     groups = [(group, [(key, meaning) for key, meaning in rows if key in summary]) for group, rows in SUMMARY_GROUPS]
@@ -214,23 +243,28 @@ def format_summary(summary: dict[str, Any]) -> str:
     table = []
     for group, rows in groups:
         for key, meaning in rows:
-            text, unit = _format_value(summary[key], units.get(key, ""))
-            table.append((group, key, text, unit, meaning))
+            if key == "error_estimate":
+                text, unit = _format_estimate(summary[key]), ""
+            else:
+                text, unit = _format_value(summary[key], units.get(key, ""))
+            table.append((group, key, text, unit, _estimate_beside(key, summary, units.get(key, "")), meaning))
     # long texts (errors, reasons) go after the aligned columns rather than widening them
     short = [r for r in table if len(r[2]) <= LONG_TEXT]
     name_w = max((len(r[1]) for r in table), default=4)
     value_w = max((len(r[2]) for r in short), default=5)
     unit_w = max((len(r[3]) for r in table), default=4)
+    beside_w = max((len(r[4]) for r in table), default=0)
     lines = []
     current = None
-    for group, key, text, unit, meaning in table:
+    for group, key, text, unit, beside, meaning in table:
         if group != current:
             lines.append(f"{group}:")
             current = group
         if len(text) > LONG_TEXT:
             lines.append(f"  {key:<{name_w}}  {text}")
         else:
-            lines.append(f"  {key:<{name_w}}  {text:>{value_w}}  {unit:<{unit_w}}  {meaning}".rstrip())
+            beside = f"  {beside:<{beside_w}}" if beside_w else ""
+            lines.append(f"  {key:<{name_w}}  {text:>{value_w}}  {unit:<{unit_w}}{beside}  {meaning}".rstrip())
     for warning in summary.get("warnings", []) or []:
         lines.append(f"warning: {warning}")
     return "\n".join(lines)

@@ -6,7 +6,8 @@ Output folder (SI units everywhere):
   newton.csv    one row per Newton iteration      shape.vtu     ParaView file (Warp By Vector)
   shape.png     picture of the deformed strip     log.txt       FreeFEM's full console output
   series.pvd    transient: ParaView time series   morph.gif     transient: the shape through time
-  raw/          FreeFEM's own files (mesh.msh, params.csv, result.csv, lines.csv, ...)
+  raw/          FreeFEM's own files (mesh.msh, params.csv, result.csv, lines.csv, ...; a nested run's
+                path stage also lines_path.csv and path_tip_* in result.csv, for error_estimate)
 Every file is written atomically (a temporary file renamed into place): a reader never sees a
 half-written result, and an interrupted or failed run leaves what it computed with
 "converged": false in summary.json.
@@ -29,6 +30,7 @@ from .mesh import BoxMesh, write_box_mesh
 from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # noqa: F401 (re-exported)
 from .schema import SceneError
 from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, relative_humidity, scene_hash, to_toml
+from .estimate import error_estimate, promise_warning
 from .shapes import midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
@@ -39,6 +41,7 @@ UNITS = {
     "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
     "mu0": "J/mol", "mu_ext": "J/mol", "relative_humidity0": "", "relative_humidity": "",
     "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "flux_mol": "mol", "rate_mol": "mol", "timings": "s (the *_cpu_s entries)",
+    "error_estimate": "those of the outputs estimated (m, 1/m); relative: a fraction",
 }
 
 
@@ -96,7 +99,20 @@ TIMING_COUNTS = ("residual_evaluations", "tangent_assemblies", "chord_solves", "
 TIMING_KEYS = ("residual_cpu_s", "assembly_cpu_s", "factorization_cpu_s", "chord_solve_cpu_s", "update_cpu_s", *TIMING_COUNTS)
 
 
-def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any]) -> dict[str, Any]:
+def path_outputs(raw: Path, result: dict[str, float]) -> dict[str, Any] | None:
+    """A nested run's path-stage outputs at full load (steady.edp: lines_path.csv, path_tip_* in result.csv),
+    measured as the final ones are (shapes.py); None when the run wrote none."""
+    if not written(raw / "lines_path.csv") or "path_tip_ux" not in result:
+        return None
+    measures = shape_measures(midline_frame(pd.read_csv(raw / "lines_path.csv")))
+    return {"tip_displacement": [result[f"path_tip_u{a}"] for a in "xyz"], "curvature": [measures["k1"], measures["k2"]],
+            "twist": measures["tau"]}
+
+
+def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any],
+              mode: str = "steady", path: dict[str, Any] | None = None) -> dict[str, Any]:
+    """summary.json from FreeFEM's result.csv (`result`), the shape `measures` and the run's facts; `path`: the
+    path stage's outputs of a nested run (path_outputs), for the error estimate."""
     converged = bool(result.get("converged", 0)) and run_info["returncode"] == 0 and not run_info["error"]
     summary: dict[str, Any] = {
         "scene": scene["name"],
@@ -135,6 +151,11 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             summary[key] = int(result[key])
     if "newton_iterations_path" in result:
         summary["newton_iterations"] = int(result["newton_iterations_path"] + result["newton_iterations_final"])
+    # the discretisation error, from the path stage's solution against the final one (estimate.py)
+    summary["error_estimate"] = error_estimate(scene, mode, summary, path)
+    warning = promise_warning(summary["error_estimate"], scene)
+    if warning:
+        summary.setdefault("warnings", []).append(warning)
     if "guess_used" in result:
         # solver.start = "reduced": the full-load attempt from the reduced model's shape (counted in
         # newton_iterations_path), and whether the run kept it or fell back to the load path
@@ -333,7 +354,8 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         if returncode not in (0, 3) and not error:
             error = f"FreeFEM exited with code {returncode}"
         summary = summarize(scene, result, measures, {"hash": run_hash, "returncode": returncode, "error": error,
-                                                      "wall_s": wall, "freefem_version": version})
+                                                      "wall_s": wall, "freefem_version": version},
+                            mode, path_outputs(raw, result))
         if transient:
             summary["transient_mode"] = mode
             summary["transient_mode_reason"] = why

@@ -15,6 +15,7 @@ from typing import Any
 import pandas as pd
 
 from .. import __version__
+from ..estimate import SWEEP_COLUMNS, estimate_columns
 from ..schema import SceneError
 from .points import point_state
 
@@ -24,7 +25,7 @@ UNIT_SUFFIX = {"m": "m", "1/m": "per_m", "J": "J", "s": "s", "Pa": "Pa", "J/mol"
 NOT_OUTPUTS = {"scene", "hash", "units", "converged", "error", "warnings", "freefem_version", "hygromorph_version"}
 # Always present, in this order, after the varied keys (further outputs follow them)
 CORE_COLUMNS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
-                "width_curvature_per_m", "helix_radius_m", "helix_pitch_m", "turns", "self_overlap")
+                "width_curvature_per_m", "helix_radius_m", "helix_pitch_m", "turns", "self_overlap", *SWEEP_COLUMNS)
 TAIL_COLUMNS = ("dofs", "newton_iterations", "load_steps", "wall_s", "peak_rss_bytes", "host", "converged", "error",
                 "warnings", "folder")
 
@@ -35,9 +36,10 @@ def column_name(key: str, unit: str) -> str:
 
 
 def summary_columns(summary: dict[str, Any]) -> dict[str, Any]:
-    """Every scalar output of a summary, vectors split into components, SI units in the names."""
+    """Every scalar output of a summary, vectors split into components, SI units in the names, and the
+    estimated discretisation errors of a run (estimate.SWEEP_COLUMNS: empty where it has no estimate)."""
     units = summary.get("units", {})
-    row: dict[str, Any] = {}
+    row: dict[str, Any] = estimate_columns(summary) if "error_estimate" in summary else {}
     for key, value in summary.items():
         if key in NOT_OUTPUTS or isinstance(value, dict):
             continue

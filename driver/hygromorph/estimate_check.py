@@ -1,0 +1,126 @@
+"""The error estimate of a run against the true error: python -m hygromorph.estimate_check.
+
+Runs the scenes that have converged values (tests/references/converged.csv: fig3b, fig5a, and
+fig6's end state, solved as the steady scene it ends at) at draft, standard and fine, one FreeFEM
+process at a time, into OUT/<scene>-<quality>/ (a folder whose run converged with the same scene
+is kept: rerun to resume), and prints per run and output the estimated relative error
+(summary.json's error_estimate), the true one against the converged value, and their ratio, as
+a Markdown table (docs/verification.md, "The error estimate of a run"). With run folders as
+arguments it runs nothing and compares those.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .outdir import user_path
+from .regression import scene_at
+from .scene import scene_hash
+
+REPO = Path(__file__).resolve().parents[2]
+CONVERGED = REPO / "tests" / "references" / "converged.csv"
+# (scene, overrides): fig6 is transient, and transient scenes solve on one mesh; its end state is
+# the steady scene of the same strip at the ramp's end value (fig4b's, named fig6 here)
+SCENES: tuple[tuple[str, tuple[str, ...]], ...] = (("fig3b", ()), ("fig5a", ()), ("fig6", ('load.kind="steady"',)))
+QUALITIES = ("draft", "standard", "fine")
+OUTPUTS = ("tip_displacement", "curvature_k1", "twist")
+
+
+def true_errors(summary: dict[str, Any], ref: pd.Series) -> dict[str, float]:
+    """A run's relative errors against converged values, as the promises count them (estimate.py)."""
+    tip_ref = ref[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(dtype=float)
+    kappa = math.sqrt(ref["curvature_k1_per_m"] ** 2 + ref["curvature_k2_per_m"] ** 2 + ref["twist_per_m"] ** 2)
+    tip = np.asarray(summary["tip_displacement"], dtype=float)
+    return {"tip_displacement": float(np.abs(tip - tip_ref).max() / np.linalg.norm(tip_ref)),
+            "curvature_k1": abs(summary["curvature"][0] - ref["curvature_k1_per_m"]) / kappa,
+            "twist": abs(summary["twist"] - ref["twist_per_m"]) / kappa}
+
+
+def against_converged(folders: list[Path], converged: Path = CONVERGED) -> pd.DataFrame:
+    """Per run folder and output: the estimated and the true relative error and their ratio (None
+    where the run has no estimate, with its reason)."""
+    values = pd.read_csv(converged)
+    rows = []
+    for folder in folders:
+        summary = json.loads((folder / "summary.json").read_text())
+        rows_of_scene = values[values["scene"] == summary["scene"]]
+        ref = rows_of_scene.set_index("output")["value"]
+        if ref.empty:
+            raise ValueError(f"{converged} has no converged values of {summary['scene']} ({folder})")
+        quality = tomllib.loads((folder / "scene.toml").read_text())["mesh"]["quality"]
+        estimate = summary.get("error_estimate") or {}
+        # a reference that is a run itself (fig6: its fine run, not a converged estimate) has no error of its own
+        is_reference = rows_of_scene["method"].iloc[0] == "finest run" and max(true_errors(summary, ref).values()) < 1e-9
+        for output, true in true_errors(summary, ref).items():
+            estimated = (estimate.get("relative") or {}).get(output)
+            rows.append({"folder": str(folder), "scene": summary["scene"], "quality": quality, "output": output,
+                         "estimate": estimated,
+                         "true": None if is_reference else true,
+                         "ratio": estimated / true if estimated is not None and not is_reference and true > 0 else None,
+                         "reference": rows_of_scene["method"].iloc[0], "reason": estimate.get("reason") or "",
+                         "wall_s": summary.get("wall_s")})
+    return pd.DataFrame(rows)
+
+
+def markdown(table: pd.DataFrame) -> str:
+    """One row per run: for the tip, k1 and twist, "estimate / true error (ratio)"."""
+    def percent(v: Any) -> str:
+        return "-" if v is None or v != v else f"{100 * v:.2g} %"
+
+    def cell(r: pd.Series) -> str:
+        if r["true"] is None or r["true"] != r["true"]:
+            return f"{percent(r['estimate'])} / (the reference)"
+        if r["estimate"] is None or r["estimate"] != r["estimate"]:
+            return f"none / {percent(r['true'])}"
+        return f"{percent(r['estimate'])} / {percent(r['true'])} ({r['ratio']:.2g})"
+
+    lines = ["| scene | preset | wall s | tip: estimate / true (ratio) | k1 | twist |", "|---|---|---|---|---|---|"]
+    for (_, scene, quality), run in table.groupby(["folder", "scene", "quality"], sort=False):
+        cells = {r["output"]: cell(r) for _, r in run.iterrows()}
+        lines.append(f"| {scene} | {quality} | {run['wall_s'].iloc[0]:.0f} | "
+                     + " | ".join(cells[o] for o in OUTPUTS) + " |")
+    return "\n".join(lines)
+
+
+def run_all(out: Path) -> list[Path]:
+    """Runs SCENES at QUALITIES into out/ (one at a time; a converged folder of the same scene is kept)."""
+    from .run import run_scene
+
+    folders = []
+    for name, overrides in SCENES:
+        for quality in QUALITIES:
+            scene = scene_at(name, quality, list(overrides))
+            folder = out / f"{name}-{quality}"
+            try:
+                done = json.loads((folder / "summary.json").read_text())
+            except (OSError, ValueError):
+                done = {}
+            if not (done.get("converged") and done.get("hash") == scene_hash(scene, __version__)):
+                print(f"estimate_check: running {name} at {quality} into {folder}", file=sys.stderr, flush=True)
+                run_scene(scene, folder, render=False)
+            folders.append(folder)
+    return folders
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hygromorph.estimate_check", description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="*", type=user_path, help="run folders to compare (default: run SCENES)")
+    parser.add_argument("--out", type=user_path, default="results/estimate_check", help="where SCENES run")
+    parser.add_argument("--converged", type=user_path, default=CONVERGED, help="the converged values")
+    args = parser.parse_args(argv)
+    folders = args.folders or run_all(Path(args.out))
+    print(markdown(against_converged(folders, args.converged)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -49,3 +49,22 @@ def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_appli
     # each face's slaves and facets both push: the depth is the traction over 2 k, k = penalty G / h_n
     h_n = 0.125
     assert value["max_depth"] == pytest.approx(applied / (2.0 * penalty / h_n), rel=1e-6)
+
+
+def test_auto_contact_on_a_strip_that_never_enters_itself_changes_nothing(tmp_path):
+    """contact.self = "auto" on a helix of less than a turn: the contact never turns on, no pair is
+    in contact, and the shape is the contact-free run's to round-off."""
+    from hygromorph.run import run_scene
+    from hygromorph.scene import resolve
+
+    base = {"name": "short-helix", "geometry": {"length": 0.01}, "mesh": {"quality": "draft"}}
+    runs = {}
+    for mode in ("off", "auto"):
+        scene = resolve({**base, "contact": {"self": mode}})
+        runs[mode] = run_scene(scene, tmp_path / mode, render=False)
+        assert runs[mode]["converged"]
+    assert "contact" not in runs["off"]
+    contact = runs["auto"]["contact"]
+    assert not contact["on"] and contact["pairs"] == 0 and contact["searches"] >= 1
+    assert contact["min_gap"] is None or contact["min_gap"] > 0
+    assert runs["auto"]["tip_displacement"] == pytest.approx(runs["off"]["tip_displacement"], rel=1e-9, abs=1e-12)

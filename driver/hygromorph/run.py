@@ -42,6 +42,7 @@ UNITS = {
     "mu0": "J/mol", "mu_ext": "J/mol", "relative_humidity0": "", "relative_humidity": "",
     "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "flux_mol": "mol", "rate_mol": "mol", "timings": "s (the *_cpu_s entries)",
     "error_estimate": "those of the outputs estimated (m, 1/m); relative: a fraction",
+    "contact": "min_gap, max_depth: m; max_pressure: Pa; search_cpu_s: s; engaged_load: load fraction",
 }
 
 
@@ -140,7 +141,7 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             "axial_width": measures["axial_width"],
             "self_overlap": measures["self_overlap"],
         })
-        if measures["self_overlap"]:
+        if measures["self_overlap"] and not result.get("contact_on"):
             summary.setdefault("warnings", []).append(
                 f"self-overlap: {measures['turns']:.2f} turns with pitch {1e3 * measures['helix_pitch']:.2f} mm below the "
                 f"strip's axial width {1e3 * measures['axial_width']:.2f} mm; the turns pass through each other "
@@ -168,6 +169,15 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
                             "tip_shift_over_length": result["guess_tip_shift"]}
     elif "newton_iterations_path" in result and scene["load"]["kind"] != "transient":
         summary["start_used"] = "path"
+    if "contact_on" in result:
+        # contact.self = "on" or "auto" (edp/hm_contact.idp, docs/contact.md): whether the contact was on
+        # at the end, from which load fraction (-1: from the start), and its state there
+        summary["contact"] = {
+            "on": bool(result["contact_on"]), "engaged_load": result["contact_engaged_load"],
+            "pairs": int(result["contact_pairs"]), "min_gap": result.get("min_gap"),
+            "max_depth": result["contact_max_depth"], "max_pressure": result["contact_max_pressure"],
+            "slaves": int(result["contact_slaves"]), "facets": int(result["contact_facets"]),
+            "searches": int(result["contact_searches"]), "search_cpu_s": result["contact_search_cpu_s"]}
     for key in ("time_steps", "time_order_2_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
         if key in result:
             summary[key] = int(result[key])

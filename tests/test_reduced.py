@@ -256,3 +256,72 @@ def test_an_isotropic_natural_curvature_is_estimated_without_a_singular_solve():
     e = estimate(resolve({"layers": {"top": {"model": "passive"}, "bottom": {"model": "active"}},
                           "load": {"kind": "steady", "mu_ext": -30.0}}))
     assert all(np.isfinite(e["tip_displacement"])) and any("spherical" in w for w in e.get("warnings", []))
+
+
+# ---------------------------------------------------------------- reduced_check: the comparison tables
+
+def synthetic(k1: float, twist: float, width_curvature: float, tip: tuple[float, float, float],
+              length: float = 0.05) -> dict:
+    """A summary.json-shaped dict whose helix outputs follow shapes.py's formulas."""
+    omega2 = k1 ** 2 + twist ** 2
+    return {"curvature": [k1, 0.0], "twist": twist, "width_curvature": width_curvature,
+            "helix_radius": abs(k1) / omega2, "helix_pitch": 2 * math.pi * abs(twist) / omega2,
+            "turns": math.sqrt(omega2) * length / (2 * math.pi), "tip_displacement": list(tip),
+            "ribbon_parameter": 38.0, "regime": "wide"}
+
+
+def test_reduced_check_row_gives_signed_relative_errors_per_output_and_the_tip_vector_error():
+    """(reduced - 3D) / |3D| per output, with the helix outputs derived from k1 and twist, and the
+    tip error as |tip_red - tip_3D| / |tip_3D| (not the difference of the magnitudes)."""
+    from hygromorph.reduced_check import compare_row
+
+    d3 = synthetic(100.0, -100.0, 50.0, (-0.03, 0.0, -0.04))
+    red = synthetic(110.0, -90.0, 45.0, (-0.04, 0.0, -0.03))
+    row = compare_row(d3, red)
+    assert row["k1_err"] == pytest.approx(0.10) and row["twist_err"] == pytest.approx(0.10)  # -90 vs -100: +10 %
+    assert row["width_curvature_err"] == pytest.approx(-0.10)
+    assert row["helix_radius_err"] == pytest.approx((110 / (110 ** 2 + 90 ** 2)) / (100 / 2e4) - 1)
+    assert row["helix_pitch_err"] == pytest.approx((90 / (110 ** 2 + 90 ** 2)) / (100 / 2e4) - 1)
+    assert row["turns_err"] == pytest.approx(math.hypot(110, 90) / math.hypot(100, 100) - 1)
+    assert row["tip_3d"] == pytest.approx(0.05) and row["tip"] == pytest.approx(0.05)
+    assert row["tip_err"] == pytest.approx(math.hypot(0.01, 0.01) / 0.05)  # equal magnitudes, 28 % apart
+    assert row["ribbon_parameter"] == 38.0 and row["regime"] == "wide"
+
+
+def test_reduced_check_has_no_error_for_near_zero_values_or_the_helix_of_a_straight_strip():
+    """A roll's twist and pitch (below 1 % of the curvature, of one turn's arc) and a barrel's helix
+    outputs (under 0.25 turns) get no relative error, shown as a value pair without '(... %)'."""
+    from hygromorph.reduced_check import compare_row, markdown
+
+    roll = compare_row(synthetic(300.0, 1e-3, -0.3, (-0.047, 0.0, -0.005)),
+                       synthetic(290.0, 0.0, -0.2, (-0.047, 0.0, -0.005)))
+    assert roll["twist_err"] is None and roll["width_curvature_err"] is None and roll["helix_pitch_err"] is None
+    assert roll["k1_err"] == pytest.approx(-1 / 30) and roll["turns_err"] is not None
+    barrel = compare_row(synthetic(0.2, 0.0, 290.0, (-0.001, 0.0, -0.009)),
+                         synthetic(-0.2, 0.0, 300.0, (-0.002, 0.0, -0.014)))
+    assert all(barrel[f"{n}_err"] is None for n in ("k1", "twist", "helix_radius", "helix_pitch", "turns"))
+    assert barrel["width_curvature_err"] == pytest.approx(1 / 29)
+    table = markdown([("roll", roll), ("barrel", barrel), ("broken", {"error": "no convergence"})])
+    lines = table.splitlines()
+    assert len(lines) == 5 and all(line.count("|") == lines[0].count("|") for line in lines)
+    assert "| roll | 300.0 / 290.0 (-3.3 %) | 0.0 / 0.0 |" in lines[2]
+    assert "290.0 / 300.0 (+3.4 %)" in lines[3] and "47.3 / 47.3 (0.0 %)" in lines[2]
+    assert "3D run failed: no convergence" in lines[4]
+
+
+def test_reduced_check_folder_row_estimates_the_runs_own_resolved_scene(tmp_path):
+    """A run folder's row is the estimate of its scene.toml (the resolved scene, as `run` writes it)
+    against its summary.json; a run that did not converge is a row with its error."""
+    from hygromorph.reduced_check import folder_row
+    from hygromorph.regression import scene_at
+    from hygromorph.scene import to_toml
+
+    scene = scene_at("fig5a", "standard")
+    (tmp_path / "scene.toml").write_text(to_toml(scene))
+    (tmp_path / "summary.json").write_text(json.dumps({**synthetic(-480.0, -42.0, -338.0, (-0.05, 0.004, 0.0005)),
+                                                       "converged": True, "cpu_s": 12.5}))
+    row = folder_row(tmp_path)
+    assert row["k1"] == pytest.approx(estimate(scene)["curvature"][0]) and row["cpu_s"] == 12.5
+    assert row["k1_err"] == pytest.approx((row["k1"] + 480.0) / 480.0) and row["regime"] == "narrow"
+    (tmp_path / "summary.json").write_text(json.dumps({"converged": False, "error": "stalled at load 0.72"}))
+    assert folder_row(tmp_path)["error"] == "stalled at load 0.72"

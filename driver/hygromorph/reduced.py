@@ -297,8 +297,8 @@ def known_failures(out: dict[str, Any], principal: np.ndarray) -> list[str]:
                      "rule")
     if out["regime"] != "narrow" and principal[0] * principal[1] > 0 and min(abs(principal)) > 0.5 * max(abs(principal)):
         notes.append("the natural curvature is nearly spherical (principal curvatures of one sign, within a factor 2) "
-                     "on a strip that is not narrow: which direction it rolls in is set by its edges and the clamp, "
-                     "not by this uniform-curvature estimate")
+                     "on a strip that is not narrow: which direction it rolls in is set by its free edges (a free "
+                     "strip rolls as a clamped one), not by this uniform-curvature estimate")
     if out["self_overlap"]:
         notes.append(f"{out['turns']:.2f} turns with a pitch below the strip's axial width: the turns pass through "
                      "each other (no contact, as in the 3D model)")

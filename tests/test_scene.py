@@ -172,3 +172,23 @@ def test_material_takes_relative_humidities_and_names_a_bad_one():
     assert table["relative_humidity"].iloc[0] == pytest.approx(0.86617, abs=1e-6)
     bad = subprocess.run([sys.executable, "-m", "hygromorph", "material", "--rh", "1.5"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--rh" in bad.stderr
+
+
+def test_keys_added_at_their_defaults_keep_every_cached_run_valid():
+    """A key in HASH_NEUTRAL_KEYS at its default is left out of the scene's hash, and a section left
+    empty by that (contact) as well: runs cached before the key existed keep their folders."""
+    import copy
+
+    from hygromorph.scene import scene_hash
+    from hygromorph.schema import HASH_NEUTRAL_KEYS, SCHEMA
+
+    scene = resolve({"name": "fig3b"})
+    before = copy.deepcopy(scene)
+    for section, key in HASH_NEUTRAL_KEYS:
+        if before[section].get(key) == SCHEMA[section][key].default:
+            before[section].pop(key)
+    before = {k: v for k, v in before.items() if v != {}}
+    assert "contact" not in before
+    assert scene_hash(scene, "v") == scene_hash(before, "v")
+    changed = resolve({"name": "fig3b", "contact": {"self": "auto"}})
+    assert scene_hash(changed, "v") != scene_hash(scene, "v")

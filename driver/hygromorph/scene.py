@@ -300,6 +300,8 @@ def scene_hash(scene: dict[str, Any], solver_version: str) -> str:
         default = SCHEMA[section][key].default
         if section in hashed and hashed[section].get(key, default) == default:
             hashed[section].pop(key, None)
+    # a section all of whose keys are hash-neutral at their defaults (contact) hashes as if it did not exist
+    hashed = {k: v for k, v in hashed.items() if v != {}}
     payload = json.dumps({"scene": hashed, "solver": solver_version}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 

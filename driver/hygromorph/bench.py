@@ -4,7 +4,8 @@
 not disturbed, a ladder of meshes (P2 and P3) on Figs. 3(a), 3(b) and 5(a), and P2 runs for
 memory at several hundred thousand dofs (a gentle bend of Fig. 3(a)'s strip, one load step).
 Every level is a sweep point (sweep.py): its own folder named by the hash of its resolved scene,
-resumable, never computed twice; rerun the command to go on.
+resumable, never computed twice; rerun the command to go on. `--ladder coupled` is the transient
+ladder of issue 25 (COUPLED below); its tables are described in bench_coupled.py.
 
 Writes bench/results.csv, one row per level, measured at the level the answer is computed on
 (the final mesh of a nested run):
@@ -40,6 +41,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .bench_coupled import coupled_table, format_coupled, format_lag, lag_table
 from .outdir import user_path
 from .scene import load_scene_file
 from .schema import SceneError
@@ -51,21 +53,25 @@ CASES = REPO / "cases"
 
 @dataclass(frozen=True)
 class Level:
-    """One benchmark run: a scene on one mesh (elements along, across, per layer; refine), with
-    scene overrides (KEY=VALUE) when the level measures something other than the scene itself."""
+    """One benchmark run: a scene (cases/SCENE.toml) on one mesh (elements along, across, per layer;
+    refine) or at a quality preset, with scene overrides (KEY=VALUE) when the level measures
+    something other than the scene itself."""
 
     scene: str
-    order: int
-    length: int
-    width: int
-    layers: int
+    order: int = 3
+    length: int = 0
+    width: int = 0
+    layers: int = 0
     refine: int = 1
     overrides: tuple[str, ...] = ()
     tag: str = ""      # names what the overrides change, in the table
     path: tuple[int, int] = (0, 0)  # elements along and across the load path's mesh (0: this mesh)
+    quality: str = ""  # a mesh.quality preset instead of the sizes above
 
     @property
     def mesh(self) -> str:
+        if self.quality:
+            return self.quality
         text = f"{self.length}x{self.width}x({self.layers}+{self.layers})"
         if self.path != (0, 0):
             text += f" path {self.path[0]}x{self.path[1]}"
@@ -76,6 +82,8 @@ class Level:
         return self.scene + (f" {self.tag}" if self.tag else "")
 
     def settings(self) -> dict[str, Any]:
+        if self.quality:
+            return {"mesh.quality": self.quality}
         return {"mesh.quality": "custom", "mesh.order": self.order, "mesh.elements_length": self.length,
                 "mesh.elements_width": self.width, "mesh.elements_top": self.layers,
                 "mesh.elements_bottom": self.layers, "mesh.refine": self.refine,
@@ -122,8 +130,42 @@ QUICK: tuple[Level, ...] = (Level("fig3a", 3, 10, 2, 1), Level("fig3a", 2, 10, 2
 LARGE: tuple[Level, ...] = (Level("fig3a", 3, 40, 4, 2), Level("fig3a", 3, 80, 4, 2, overrides=GENTLE, tag="gentle"),
                             Level("fig3a", 2, 125, 8, 2, overrides=GENTLE, tag="gentle"),
                             Level("fig3a", 2, 500, 8, 2, overrides=GENTLE, tag="gentle"))
+
+
+def coupled(scene: str, quality: str, scheme: str, *overrides: str, tag: str = "") -> Level:
+    """A transient level at a quality preset with solver.time_scheme = scheme ("" for the quasi-static mode)."""
+    settings = (f'solver.time_scheme="{scheme}"',) if scheme else ()
+    return Level(scene, quality=quality, overrides=(*settings, *overrides), tag=" ".join(filter(None, (tag, scheme))))
+
+
+# Issue 25's transient cost (`make bench LADDER=coupled`, bench_coupled.py): slow-wetting and the
+# coupled hard cases at draft; Figs. 6 and 7 forced into the coupled mode with Table 1's
+# D = 1e-5 m^2/s (auto would go quasi-static) at draft and standard; each with both schemes. Beside
+# them, slow-wetting in the quasi-static mode (load steps of at most 5 % of the ramp, so that its
+# tip can be interpolated in time), against which the coupled run's lag is measured; Figs. 6 and 7
+# at draft as auto runs them (quasi-static, the cost the coupled mode is compared with) and with
+# those load steps (their lag); and a reference in time (BDF2 at time tolerance 1e-5, to t = 10 s)
+# for the draft slow-wetting rows.
+# Cheap levels first, then the standard ones that meet a target, then the rest.
+COUPLED_MODE = 'solver.transient_mode="coupled"'
+QUASI_STATIC = ('solver.transient_mode="quasi-static"', "solver.max_step=0.05")
+TIME_REFERENCE = ("solver.time_tolerance=1e-5", "load.end_time=10.0")
+COUPLED: tuple[Level, ...] = (
+    *(coupled("slow-wetting", "draft", s) for s in ("bdf2", "bdf1")),
+    coupled("slow-wetting", "draft", "", *QUASI_STATIC, tag="quasi-static"),
+    *(coupled(f"hard/{c}", "draft", s) for c in ("step", "diffusion-slow") for s in ("bdf2", "bdf1")),
+    *(coupled(f, "draft", s, COUPLED_MODE, tag="coupled") for f in ("fig6", "fig7") for s in ("bdf2", "bdf1")),
+    *(coupled(f, "draft", "", tag="auto") for f in ("fig6", "fig7")),
+    *(coupled(f, "draft", "", *QUASI_STATIC, tag="quasi-static") for f in ("fig6", "fig7")),
+    coupled("slow-wetting", "draft", "bdf2", *TIME_REFERENCE, tag="reference"),
+    *(coupled(f, "standard", "bdf2", COUPLED_MODE, tag="coupled") for f in ("fig6", "fig7")),
+    coupled("slow-wetting", "standard", "bdf2"),
+    coupled("slow-wetting", "standard", "", *QUASI_STATIC, tag="quasi-static"),
+    coupled("slow-wetting", "standard", "bdf1"),
+    *(coupled(f, "standard", "bdf1", COUPLED_MODE, tag="coupled") for f in ("fig6", "fig7")),
+)
 LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "start": (*NESTED, *NESTED_PATH), "fine": FINE,
-           "large": LARGE}
+           "large": LARGE, "coupled": COUPLED}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",
            "assembly_over_factorization", "newton_path", "newton_final", "load_steps", "rejected_steps", "cpu_s", "wall_s",
@@ -236,6 +278,11 @@ def run_bench(out: Path, ladder: str = "paper", overrides: list[str] | None = No
     with FolderLock(out):
         line = ProgressLine(len({p.hash for _, p in pairs}), enabled=progress, label="bench")
         run_points([p for _, p in pairs], out, jobs=1, force=force, render=False, progress=line)
+        if ladder == "coupled":
+            table = coupled_table(pairs, out)
+            write_csv(table, out / "results.csv")
+            write_csv(lag_table(pairs, out), out / "lag.csv")
+            return table
         table = results_table(pairs, out)
         write_csv(table, out / "results.csv")
         plot_scaling(table, out / "scaling.png", f"hygromorph bench ({ladder}), {date.today()}, {machine()}")
@@ -265,8 +312,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hygromorph bench: error: {err}", file=sys.stderr)
         return 2
     print(f"# {date.today()}, {machine()}")
-    print(format_table(table))
-    print(f"results: {Path(args.out) / 'results.csv'}, {Path(args.out) / 'scaling.png'}")
+    if args.ladder == "coupled":
+        out = Path(args.out)
+        print(format_coupled(table))
+        print(format_lag(pd.read_csv(out / "lag.csv")))
+        print(f"results: {out / 'results.csv'}, {out / 'lag.csv'}")
+    else:
+        print(format_table(table))
+        print(f"results: {Path(args.out) / 'results.csv'}, {Path(args.out) / 'scaling.png'}")
     return 0 if table["converged"].all() and len(table) == len(LADDERS[args.ladder]) else 1
 
 

@@ -11,6 +11,7 @@ from conftest import run_check
 CHECKS = {1: "checks/contact_fd-p1.edp", 2: "checks/contact_fd.edp", 3: "checks/contact_fd-p3.edp"}
 
 
+@pytest.mark.cost(3)
 @pytest.mark.parametrize("order", sorted(CHECKS))
 def test_contact_residual_and_tangent_are_the_derivatives_of_the_penalty_energy(tmp_path, order):
     """Two boxes pressed 0.15 thicknesses into each other, bent and sheared: central differences of
@@ -30,6 +31,7 @@ PATCH = ["-hm_layers_top_model", "passive", "-hm_layers_top_shear_modulus", "50e
          "-hm_layers_bottom_lame_modulus", "0", "-hm_solver_update", "additive"]
 
 
+@pytest.mark.cost(12)
 @pytest.mark.parametrize("penalty", [10.0, 1000.0])
 def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_applied_one(tmp_path, penalty):
     """The patch test: two equal P2 blocks (Poisson's ratio 0), one pushed 0.02 thicknesses into
@@ -51,6 +53,7 @@ def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_appli
     assert value["max_depth"] == pytest.approx(applied / (2.0 * penalty / h_n), rel=1e-6)
 
 
+@pytest.mark.cost(14)
 def test_auto_contact_on_a_strip_that_never_enters_itself_changes_nothing(tmp_path):
     """contact.self = "auto" on a helix of less than a turn: the contact never turns on, no pair is
     in contact, and the shape is the contact-free run's to round-off."""
@@ -68,3 +71,30 @@ def test_auto_contact_on_a_strip_that_never_enters_itself_changes_nothing(tmp_pa
     assert not contact["on"] and contact["pairs"] == 0 and contact["searches"] >= 1
     assert contact["min_gap"] is None or contact["min_gap"] > 0
     assert runs["auto"]["tip_displacement"] == pytest.approx(runs["off"]["tip_displacement"], rel=1e-9, abs=1e-12)
+
+
+MIRROR = ["-hm_layers_top_fiber_angle", "0", "-hm_load_lambda_par", "1.02", "-hm_solver_predictor", "secant",
+          "-hm_solver_update", "additive"]
+
+
+@pytest.mark.cost(55)
+def test_a_symmetric_self_contact_is_the_same_problem_as_one_half_on_a_rigid_plane(tmp_path):
+    """Two equal cantilevers curl towards each other and press their tips together; each is symmetric
+    in y, so the pair is symmetric about the plane between them. The upper one alone against a rigid
+    plane there (a separate code path) gives the same shape, contact force and largest pressure, to
+    the faceting of the contact surface: the pair's contact zone starts one contact facet earlier
+    (a slave's reaction goes to the facet's vertices)."""
+    values = {}
+    for mode in ("pair", "plane"):
+        out = tmp_path / f"{mode}.csv"
+        run_check("checks/contact_mirror.edp", MIRROR + ["-hm_check_mode", mode, "-hm_check_out", str(out)], tmp_path)
+        values[mode] = pd.read_csv(out).set_index("name")["value"]
+        assert values[mode]["converged"] == 1, mode
+        assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
+    pair, plane = values["pair"], values["plane"]
+    assert pair["tip_uz"] == pytest.approx(plane["tip_uz"], rel=1e-4)
+    assert pair["tip_ux"] == pytest.approx(plane["tip_ux"], rel=1e-3)
+    assert pair["contact_force"] == pytest.approx(plane["contact_force"], rel=1e-4)
+    assert pair["max_pressure"] == pytest.approx(plane["max_pressure"], rel=0.02)
+    facet = 40.0 / 16 / 2  # the strip's length over its elements, split in two for P2
+    assert plane["contact_start_x"] - facet - 1e-9 <= pair["contact_start_x"] <= plane["contact_start_x"]

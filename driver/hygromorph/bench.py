@@ -158,6 +158,9 @@ COUPLED: tuple[Level, ...] = (
     *(coupled(f, "draft", "", tag="auto") for f in ("fig6", "fig7")),
     *(coupled(f, "draft", "", *QUASI_STATIC, tag="quasi-static") for f in ("fig6", "fig7")),
     coupled("slow-wetting", "draft", "bdf2", *TIME_REFERENCE, tag="reference"),
+    # error against cost per scheme: the time tolerance a quarter of the default and four times it
+    *(coupled("slow-wetting", "draft", s, f"solver.time_tolerance={t}", tag=f"tolerance {t:g}")
+      for s in ("bdf2", "bdf1") for t in (4e-3, 2.5e-4)),
     *(coupled(f, "standard", "bdf2", COUPLED_MODE, tag="coupled") for f in ("fig6", "fig7")),
     coupled("slow-wetting", "standard", "bdf2"),
     coupled("slow-wetting", "standard", "", *QUASI_STATIC, tag="quasi-static"),

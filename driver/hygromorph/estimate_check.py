@@ -21,10 +21,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import __version__
 from .outdir import user_path
 from .regression import scene_at
-from .scene import scene_hash
 
 REPO = Path(__file__).resolve().parents[2]
 CONVERGED = REPO / "tests" / "references" / "converged.csv"
@@ -93,21 +91,13 @@ def markdown(table: pd.DataFrame) -> str:
 
 def run_all(out: Path) -> list[Path]:
     """Runs SCENES at QUALITIES into out/ (one at a time; a converged folder of the same scene is kept)."""
-    from .run import run_scene
+    from .run import run_unless_done
 
     folders = []
     for name, overrides in SCENES:
         for quality in QUALITIES:
             scene = scene_at(name, quality, list(overrides))
-            folder = out / f"{name}-{quality}"
-            try:
-                done = json.loads((folder / "summary.json").read_text())
-            except (OSError, ValueError):
-                done = {}
-            if not (done.get("converged") and done.get("hash") == scene_hash(scene, __version__)):
-                print(f"estimate_check: running {name} at {quality} into {folder}", file=sys.stderr, flush=True)
-                run_scene(scene, folder, render=False)
-            folders.append(folder)
+            folders.append(run_unless_done(scene, out / f"{name}-{quality}", "estimate_check"))
     return folders
 
 

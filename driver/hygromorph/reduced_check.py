@@ -19,11 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
 from .outdir import user_path
 from .reduced import estimate
 from .regression import REPO, STEADY_SCENES, scene_at
-from .scene import scene_hash
 
 SWEEPS = ("theta_wetting", "theta_drying", "width_drying")
 LABELS = {"layers.top.fiber_angle": ("theta (deg)", 1.0), "geometry.width": ("W (mm)", 1e3)}  # varied key: header, scale
@@ -111,20 +109,9 @@ def markdown(rows: list[tuple[str, dict[str, Any]]], label: str = "scene") -> st
 
 def run_scenes(out: Path, quality: str = "standard") -> list[Path]:
     """The steady paper scenes into out/<scene>/, one at a time; a converged folder of the same scene is kept."""
-    from .run import run_scene
+    from .run import run_unless_done
 
-    folders = []
-    for name in STEADY_SCENES:
-        scene, folder = scene_at(name, quality), out / name
-        try:
-            done = json.loads((folder / "summary.json").read_text())
-        except (OSError, ValueError):  # not run yet, or stopped while writing
-            done = {}
-        if not (done.get("converged") and done.get("hash") == scene_hash(scene, __version__)):
-            print(f"reduced_check: running {name} at {quality} into {folder}", file=sys.stderr, flush=True)
-            run_scene(scene, folder, render=False)
-        folders.append(folder)
-    return folders
+    return [run_unless_done(scene_at(name, quality), out / name, "reduced_check") for name in STEADY_SCENES]
 
 
 def run_sweep(name: str, out: Path, quality: str = "standard") -> tuple[str, list[tuple[str, Path]]]:

@@ -394,3 +394,16 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
             pass
         raise
     return summary
+
+
+def run_unless_done(scene: dict[str, Any], folder: Path, who: str) -> Path:
+    """Runs `scene` into `folder` (no picture) unless a converged run of the same scene is already there: the
+    resumable studies' step (estimate_check, reduced_check). `who` names the caller in the progress line."""
+    try:
+        done = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):  # not run yet, or stopped while writing
+        done = {}
+    if not (done.get("converged") and done.get("hash") == scene_hash(scene, __version__)):
+        print(f"{who}: running {scene.get('name', 'scene')} into {folder}", file=sys.stderr, flush=True)
+        run_scene(scene, folder, render=False)
+    return folder

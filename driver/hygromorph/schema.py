@@ -196,6 +196,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             high=1e6),
         "exclusion": positive(3.0, "", "surface points closer than this many strip thicknesses in the reference "
                               "configuration are not tested against each other", high=1e3),
+        "formulation": Key(str, "faces", doc="faces: the outer faces' points against their facets (sharp edges: "
+                           "an edge meeting an edge head-on stops the path); midsurface: the layers' interface against "
+                           "itself, the layers' thicknesses as the clearance and its rims rounded, so that edges and "
+                           "tips slide over one another (docs/contact.md)", choices=("faces", "midsurface")),
+        "offset": positive(0.05, "", "midsurface: parts touch this many strip thicknesses apart (their layers' "
+                           "thicknesses plus this)", high=1.0),
+        "band": positive(0.1, "", "midsurface: pairs up to this many strip thicknesses from touching enter the "
+                         "Newton tangent with a closing contact's stiffness and no force", high=1.0),
     },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
@@ -237,7 +245,8 @@ QUALITY: dict[str, dict[str, int]] = {
 # solver.start and solver.time_scheme on 18 Dec, when their defaults became "reduced" and "bdf2".)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
                                                   ("solver", "mu_stabilisation"), ("contact", "self"),
-                                                  ("contact", "penalty"), ("contact", "exclusion"))
+                                                  ("contact", "penalty"), ("contact", "exclusion"),
+                                                  ("contact", "formulation"), ("contact", "offset"), ("contact", "band"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

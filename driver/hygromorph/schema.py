@@ -202,8 +202,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "tips slide over one another (docs/contact.md)", choices=("faces", "midsurface")),
         "offset": positive(0.05, "", "midsurface: parts touch this many strip thicknesses apart (their layers' "
                            "thicknesses plus this)", high=1.0),
-        "band": positive(0.1, "", "midsurface: pairs up to this many strip thicknesses from touching enter the "
-                         "Newton tangent with a closing contact's stiffness and no force", high=1.0),
     },
     "output": {
         "line_samples": Key(int, 201, "", "points sampled along the mid-line and edge lines", low=11, high=100001),
@@ -246,7 +244,7 @@ QUALITY: dict[str, dict[str, int]] = {
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
                                                   ("solver", "mu_stabilisation"), ("contact", "self"),
                                                   ("contact", "penalty"), ("contact", "exclusion"),
-                                                  ("contact", "formulation"), ("contact", "offset"), ("contact", "band"))
+                                                  ("contact", "formulation"), ("contact", "offset"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -31,14 +31,15 @@ def test_contact_residual_and_tangent_are_the_derivatives_of_the_penalty_energy(
 @pytest.mark.parametrize("order", sorted(CHECKS))
 def test_midsurface_contact_residual_and_tangent_are_the_derivatives_of_its_energy(tmp_path, order):
     """The mid-surface formulation on the same two boxes: the interfaces' points against the other
-    interface's triangles and rim edges (where the upper box overhangs the lower one's rim). Its
-    residual and tangent match central differences of its energy and residual to O(h^2), down to
-    round-off, with rim pairs among those in contact."""
+    interface's triangles and edges (the upper box's points beyond a triangle of the lower one: over
+    its rim, or over an edge between two triangles that the bending turns apart). Its residual and
+    tangent match central differences of its energy and residual to O(h^2), down to round-off,
+    with edge pairs among those in contact."""
     out = tmp_path / "c.csv"
     run_check(CHECKS[order], ["-hm_check_out", str(out), "-hm_contact_formulation", "midsurface"], tmp_path)
     table = pd.read_csv(out).set_index("h")
     assert table["active_pairs"].min() >= 20, "the check must have contacts to check"
-    assert table["rim_pairs"].min() >= 5, "the rim edges' pairs must be among them"
+    assert table["edge_pairs"].min() >= 10, "the edges' pairs must be among them"
     # the depth imposed, 0.15, plus the contact's offset, 0.05
     assert 0.15 < table["max_depth"].iloc[0] < 0.3
     for column in ("energy_relative_difference", "tangent_relative_difference"):

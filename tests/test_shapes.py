@@ -53,3 +53,23 @@ def test_fig5b_coils_onto_itself(steady_summaries):
     s = steady_summaries["fig5b"]
     assert s["curvature"][0] < 0
     assert s["turns"] > 1 and s["self_overlap"]
+
+
+def test_turn_radii_of_a_helix_are_its_radius_and_of_a_spiral_grow_by_its_step_per_turn():
+    """turn_radii (shapes.py): the mid-line seen along the axis, each turn's mean distance from the
+    best-fitting centre. A helix of radius 2 mm has 2 mm in every turn; a roll whose radius grows
+    by one 0.2 mm thickness per turn has turns 0.2 mm apart."""
+    import numpy as np
+
+    from hygromorph.shapes import turn_radii
+
+    angle = np.linspace(0.0, 3.5 * 2.0 * np.pi, 2001)
+    axis = np.array([0.0, 1.0, 0.0])
+    helix = np.column_stack([2e-3 * np.sin(angle), 1e-4 * angle, 2e-3 * (1.0 - np.cos(angle))])
+    radii = turn_radii(helix, axis)
+    assert len(radii) == 4
+    assert np.allclose(radii, 2e-3, rtol=1e-3)
+    grow = 3e-3 + 2e-4 * angle / (2.0 * np.pi)
+    spiral = np.column_stack([grow * np.sin(angle), np.zeros_like(angle), grow * np.cos(angle)])
+    steps = np.diff(turn_radii(spiral, axis)[:3])
+    assert np.allclose(steps, 2e-4, rtol=0.05)

@@ -42,6 +42,7 @@ from .shapes import midline_frame, shape_measures  # noqa: E402
 
 TOP_LAYER = 1
 GREY = np.array([0.70, 0.70, 0.70, 1.0])
+CONTACT_COLOUR = "black"  # the self-contact's vertices on shape.png
 FIELD_LABELS = {
     "lambda_par": r"target stretch along the fibers $\bar\lambda_\parallel$ (top layer)",
     "c_over_c0": r"moisture content $c\,/\,c_0$ (top layer)",
@@ -71,6 +72,17 @@ class Surface:
         p = self.points[self.triangles]
         n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-30)
+
+
+def contact_points(vtu: Path) -> np.ndarray:
+    """Deformed positions (mm) of the vertices of `vtu` that carry a self-contact pressure (none
+    when the run had no contact)."""
+    mesh = meshio.read(vtu)
+    pressure = mesh.point_data.get("contact_pressure")
+    if pressure is None or "displacement" not in mesh.point_data:
+        return np.zeros((0, 3))
+    on = np.asarray(pressure, dtype=float).reshape(len(mesh.points), -1)[:, 0] > 0
+    return (np.asarray(mesh.points, dtype=float)[on] + np.asarray(mesh.point_data["displacement"], dtype=float)[on]) * 1e3
 
 
 def read_surface(vtu: Path) -> Surface:
@@ -255,13 +267,16 @@ def _limits(surfaces: Sequence[Surface]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def draw_surface(ax: Any, surface: Surface, name: str, norm: Normalize, cmap: Colormap, view: tuple[float, float],
-                 limits: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-    """Draws `surface` into a 3D axes (orthographic, equal scales in mm), seen from `view` = (elev, azim)."""
+                 limits: tuple[np.ndarray, np.ndarray] | None = None, marks: np.ndarray | None = None) -> None:
+    """Draws `surface` into a 3D axes (orthographic, equal scales in mm), seen from `view` = (elev, azim);
+    `marks` (points in mm) on top."""
     elev, azim = view
     colours = face_colours(surface, name, norm, cmap, _camera(elev, azim))
     poly = Poly3DCollection(surface.points[surface.triangles], facecolors=colours, edgecolors=colours,
                             linewidths=0.25, antialiased=True)
     ax.add_collection3d(poly)
+    if marks is not None and len(marks):
+        ax.scatter(marks[:, 0], marks[:, 1], marks[:, 2], s=4, c=CONTACT_COLOUR, depthshade=False, zorder=3)
     lo, hi = limits if limits is not None else _limits([surface])
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -286,8 +301,10 @@ def _screen_axis(direction: np.ndarray, points: np.ndarray) -> tuple[np.ndarray,
     return points @ direction, "mm", False
 
 
-def draw_projection(ax: Any, surface: Surface, name: str, norm: Normalize, cmap: Colormap, axis: np.ndarray) -> None:
-    """Draws `surface` seen along `axis` into a 2D axes: an end view with equal scales in mm.
+def draw_projection(ax: Any, surface: Surface, name: str, norm: Normalize, cmap: Colormap, axis: np.ndarray,
+                    marks: np.ndarray | None = None) -> None:
+    """Draws `surface` seen along `axis` into a 2D axes: an end view with equal scales in mm; `marks`
+    (points in mm, e.g. the self-contact's) on top.
 
     Faces are painted from the farthest to the nearest (the surface is opaque); the screen's up
     is lab z projected on the view plane (lab y when looking along z).
@@ -308,6 +325,8 @@ def draw_projection(ax: Any, surface: Surface, name: str, norm: Normalize, cmap:
     tris = surface.triangles[order]
     xy = np.stack([u[tris], v[tris]], axis=-1)
     ax.add_collection(PolyCollection(xy, facecolors=colours[order], edgecolors=colours[order], linewidths=0.25))
+    if marks is not None and len(marks):
+        ax.scatter(_screen_axis(right, marks)[0], _screen_axis(up, marks)[0], s=4, c=CONTACT_COLOUR, zorder=3)
     pad = 0.06 * max(float(np.ptp(u)), float(np.ptp(v)), 1e-9)
     ax.set_xlim(u.min() - pad, u.max() + pad)
     ax.set_ylim(v.min() - pad, v.max() + pad)
@@ -347,7 +366,9 @@ def caption_lines(summary: dict[str, Any]) -> list[str]:
     if is_helical(summary):
         helix.append(f"pitch = {1e3 * summary['helix_pitch']:.1f} mm, radius = {1e3 * summary['helix_radius']:.1f} mm")
     if (summary.get("turns") or 0.0) >= 0.05:
-        helix.append(f"{summary['turns']:.2f} turns" + (", overlapping (no contact)" if summary.get("self_overlap") else ""))
+        contact_on = bool((summary.get("contact") or {}).get("on"))
+        helix.append(f"{summary['turns']:.2f} turns" + (", with self-contact" if contact_on else
+                                                         ", overlapping (no contact)" if summary.get("self_overlap") else ""))
     if helix:
         lines.append(", ".join(helix))
     if not summary.get("converged", False):
@@ -402,12 +423,13 @@ def render_shape(vtu: Path, png: Path, scene: dict[str, Any], summary: dict[str,
     name = field_of(scene)
     norm, cmap = field_norm([surface], name), colormap()
     axis = shape_axis(surface, summary, midline_frame_mid)
+    marks = contact_points(vtu)
     fig = plt.figure(figsize=size, dpi=DPI)
     ax1 = fig.add_axes((0.0, 0.08, 0.52, 0.80), projection="3d")
-    draw_surface(ax1, surface, name, norm, cmap, character_view(axis))
-    ax1.set_title("shape", fontsize=9, pad=0)
+    draw_surface(ax1, surface, name, norm, cmap, character_view(axis), marks=marks)
+    ax1.set_title("shape" + (", self-contact in black" if len(marks) else ""), fontsize=9, pad=0)
     ax2 = fig.add_axes((0.57, 0.16, 0.28, 0.66))
-    draw_projection(ax2, surface, name, norm, cmap, axial_direction(axis, surface))
+    draw_projection(ax2, surface, name, norm, cmap, axial_direction(axis, surface), marks=marks)
     ax2.set_title("seen along the helix axis" if axis is not None else "seen along the strip, tip in front",
                   fontsize=9)
     cax = fig.add_axes((0.91, 0.22, 0.012, 0.58))

@@ -200,6 +200,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "an edge meeting an edge head-on stops the path); midsurface: the layers' interface against "
                            "itself, the layers' thicknesses as the clearance and its rims rounded, so that edges and "
                            "tips slide over one another (docs/contact.md)", choices=("faces", "midsurface")),
+        "max_iterations": Key(int, 60, "", "Newton iterations per load step with the contact on (or "
+                              "solver.max_iterations if larger): a step whose parts slide on one another takes many "
+                              "short, damped corrections", low=1, high=10000),
         "offset": positive(0.05, "", "midsurface: parts touch this many strip thicknesses apart (their layers' "
                            "thicknesses plus this)", high=1.0),
     },
@@ -244,7 +247,8 @@ QUALITY: dict[str, dict[str, int]] = {
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
                                                   ("solver", "mu_stabilisation"), ("contact", "self"),
                                                   ("contact", "penalty"), ("contact", "exclusion"),
-                                                  ("contact", "formulation"), ("contact", "offset"))
+                                                  ("contact", "formulation"), ("contact", "offset"),
+                                                  ("contact", "max_iterations"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -13,6 +13,10 @@ curvature of the circle through the two edge points and the mid point, positive 
 lie below the mid-line (on the -d2 side), the sign k1 has for a bend with the top layer outside.
 On a cylinder of curvature kappa about the direction at angle phi to x, k1 = kappa cos^2 phi,
 width_curvature = kappa sin^2 phi and tau = -kappa sin phi cos phi.
+Turn radii (strips of more than one turn): the mid-line seen along the helix axis, about the
+centre of the circle that fits it best; each turn's mean distance from that centre, the turns
+counted by the angle swept about it from the clamp. With self-contact the outer turns lie on
+the inner ones, about one strip thickness farther out per turn.
 Self-overlap: the strip spans W |d1 . e| along the helix axis e; with more than one turn and a
 pitch below that span, successive turns pass through each other (the model has no contact, as
 in the paper's Figs. 3(a), 4(a) and 5(b)).
@@ -68,7 +72,7 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
     out: dict[str, float | bool | None] = {
         "k1": mean["k1"], "k2": mean["k2"], "tau": tau, "width_curvature": mean["width_curvature"],
         "frenet_curvature": kappa, "helix_radius": None, "helix_pitch": None, "turns": None,
-        "axial_width": None, "self_overlap": False,
+        "axial_width": None, "self_overlap": False, "turn_radii": None,
     }
     if omega2 * length ** 2 > 1e-6:  # bent or twisted: a (possibly degenerate) helix
         out["helix_radius"] = kappa / omega2
@@ -83,4 +87,23 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
                                - part[["x_minus", "y_minus", "z_minus"]].to_numpy(), axis=1)
         out["axial_width"] = float(np.mean(chord * np.abs(d["d1"] @ axis)))
         out["self_overlap"] = bool(out["turns"] > 1.0 and out["helix_pitch"] < out["axial_width"])
+        if out["turns"] > 1.0:
+            out["turn_radii"] = turn_radii(frame[["x_mid", "y_mid", "z_mid"]].to_numpy(), axis)
     return out
+
+
+def turn_radii(midline: np.ndarray, axis: np.ndarray) -> list[float]:
+    """Mean distance of each turn of `midline` (points from the clamp on) from the axis `axis` (a
+    unit vector) through the centre of the best-fitting circle of the mid-line seen along it."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    u, v = midline @ e1, midline @ e2
+    # algebraic circle fit: u^2 + v^2 = 2 a u + 2 b v + c
+    design = np.column_stack([2.0 * u, 2.0 * v, np.ones_like(u)])
+    (a, b, _), *_ = np.linalg.lstsq(design, u ** 2 + v ** 2, rcond=None)
+    angle = np.unwrap(np.arctan2(v - b, u - a))
+    turn = np.floor(np.abs(angle - angle[0]) / (2.0 * math.pi)).astype(int)
+    radius = np.hypot(u - a, v - b)
+    return [float(radius[turn == k].mean()) for k in range(turn.max() + 1) if np.any(turn == k)]

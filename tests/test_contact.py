@@ -11,6 +11,15 @@ from conftest import run_check
 CHECKS = {1: "checks/contact_fd-p1.edp", 2: "checks/contact_fd.edp", 3: "checks/contact_fd-p3.edp"}
 
 
+def assert_second_order(table: pd.DataFrame) -> None:
+    """The residual's and tangent's differences from central differences fall like h^2 (100x per
+    decade of h) down to round-off."""
+    for column in ("energy_relative_difference", "tangent_relative_difference"):
+        errors = table[column]
+        assert errors.min() < 1e-8, column
+        assert errors[1e-3] / errors[1e-4] == pytest.approx(100.0, rel=0.2), f"{column}: second order"
+
+
 @pytest.mark.cost(3)
 @pytest.mark.parametrize("order", sorted(CHECKS))
 def test_contact_residual_and_tangent_are_the_derivatives_of_the_penalty_energy(tmp_path, order):
@@ -22,10 +31,7 @@ def test_contact_residual_and_tangent_are_the_derivatives_of_the_penalty_energy(
     table = pd.read_csv(out).set_index("h")
     assert table["active_pairs"].min() >= 10, "the check must have contacts to check"
     assert 0.1 < table["max_depth"].iloc[0] < 0.3, "the boxes enter each other by about the depth imposed"
-    for column in ("energy_relative_difference", "tangent_relative_difference"):
-        errors = table[column]
-        assert errors.min() < 1e-8, column
-        assert errors[1e-3] / errors[1e-4] == pytest.approx(100.0, rel=0.2), f"{column}: second order"
+    assert_second_order(table)
 
 @pytest.mark.cost(3)
 @pytest.mark.parametrize("order", sorted(CHECKS))
@@ -42,10 +48,22 @@ def test_midsurface_contact_residual_and_tangent_are_the_derivatives_of_its_ener
     assert table["edge_pairs"].min() >= 10, "the edges' pairs must be among them"
     # the depth imposed, 0.15, plus the contact's offset, 0.05
     assert 0.15 < table["max_depth"].iloc[0] < 0.3
-    for column in ("energy_relative_difference", "tangent_relative_difference"):
-        errors = table[column]
-        assert errors.min() < 1e-8, column
-        assert errors[1e-3] / errors[1e-4] == pytest.approx(100.0, rel=0.2), f"{column}: second order"
+    assert_second_order(table)
+
+
+@pytest.mark.cost(1)
+def test_midsurface_contacts_smoothed_penalty_is_differentiated_exactly_in_its_band(tmp_path):
+    """With an offset of one thickness, the smoothed penalty's band (psi'' rising from 0 at the
+    touch to 1 at the offset's depth) holds most of the pairs and the deepest lie beyond it: the
+    residual and tangent still match central differences to O(h^2)."""
+    out = tmp_path / "c.csv"
+    run_check(CHECKS[2], ["-hm_check_out", str(out), "-hm_contact_formulation", "midsurface",
+                          "-hm_contact_offset", "1.0"], tmp_path)
+    table = pd.read_csv(out).set_index("h")
+    assert table["active_pairs"].min() >= 20, "the check must have contacts to check"
+    # the depth imposed, 0.15, plus the offset: the deepest pairs lie past the band
+    assert 1.0 < table["max_depth"].iloc[0] < 1.3
+    assert_second_order(table)
 
 
 PATCH = ["-hm_layers_top_model", "passive", "-hm_layers_top_shear_modulus", "50e6", "-hm_layers_top_lame_modulus", "0",

@@ -146,12 +146,15 @@ def test_converged_values_are_written_and_collected_beside_the_references(ladder
     tmp, acc = ladder
     converged = pd.read_csv(tmp / "out" / "converged.csv")
     assert list(converged["output"]) == ["tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m",
-                                         "twist_per_m"]
+                                         "twist_per_m", "width_curvature_per_m", "helix_pitch_m"]
     k1 = converged.set_index("output").loc["curvature_k1_per_m"]
     p2 = acc[acc["family"] == "P2-length"].sort_values("level")
     assert k1["method"] == "converged estimate"
     assert k1["value"] == pytest.approx(p2["curvature_k1_per_m"].iloc[-1], rel=5e-3)
-    assert collect_converged(tmp, tmp_path / "converged.csv") == 0
+    assert collect_converged(tmp, tmp_path) == 0
     collected = pd.read_csv(tmp_path / "converged.csv")
-    assert len(collected) == 6 and set(collected["study"]) == {"out"}
-    assert collect_converged(tmp_path / "nothing", tmp_path / "none.csv") == 1
+    assert len(collected) == 8 and set(collected["study"]) == {"out"}
+    # the study's preset levels beside them (the coarse ladder has none: an empty table with its columns)
+    presets = pd.read_csv(tmp_path / "presets.csv")
+    assert "mesh.clamp_grading" in presets and "tip_uz_m" in presets and len(presets) == 0
+    assert collect_converged(tmp_path / "nothing", tmp_path / "none") == 1

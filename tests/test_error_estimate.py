@@ -208,7 +208,7 @@ def test_the_check_against_converged_values_finds_ratio_one_where_the_reference_
                     "tip_uy_m": s["tip_displacement"][1] - e["tip_displacement"][1],
                     "tip_uz_m": s["tip_displacement"][2] - e["tip_displacement"][2],
                     "curvature_k1_per_m": s["curvature"][0] - e["curvature_k1"], "curvature_k2_per_m": s["curvature"][1],
-                    "twist_per_m": s["twist"] - e["twist"]}
+                    "twist_per_m": s["twist"] - e["twist"], "width_curvature_per_m": s["width_curvature"]}
     converged = tmp_path / "converged.csv"
     pd.DataFrame([{"scene": s["scene"], "output": k, "value": v, "method": "converged estimate"}
                   for k, v in extrapolated.items()]).to_csv(converged, index=False)

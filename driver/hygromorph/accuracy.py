@@ -7,7 +7,8 @@ a graded mesh, P1 once to show its locking).
 Every level is a point of the sweep machinery (sweep.py): its own folder named by the hash of
 its resolved scene, resumable, never computed twice (levels shared by families run once).
 
-For each output f (tip displacement, curvature k1, k2, twist) and level:
+For each output f (tip displacement, curvatures k1 and k2, twist, width curvature, and a helix's
+pitch) and level:
   err_finest_<f>      |f - f_finest| / scale, f_finest from the run with the most dofs at the
                       highest order (its own error is 0 by definition)
   err_richardson_<f>  |f - f_extrapolated| / scale, in families of at least three converged
@@ -18,11 +19,17 @@ For each output f (tip displacement, curvature k1, k2, twist) and level:
                       the families that refine one direction each from a level they share (at
                       the reference's order): f_base + sum over them of (f_extrapolated - f_base),
                       since the errors of the directions add to leading order; a family whose
-                      extrapolation is undefined contributes its finest level instead
+                      extrapolation is undefined contributes its finest level instead. Where the
+                      ladder has a diagonal family (length and width refined together), its
+                      extrapolation is f_converged where its observed order is at least
+                      DIAGONAL_MIN_ORDER (or the output has converged): it holds the cross terms
+                      that the sum misses (fig3c: the sum is 0.2 % beyond the diagonal's limit in
+                      the tip)
 The scale is the size of the vector an output belongs to in the reference run: |u_tip| for
-the tip components, |(k1, k2, tau)| for the curvatures and the twist, so that an output that
-vanishes (no twist in a pure bend) is measured against the shape's overall curvature.
-err_finest, err_richardson and err_converged are the largest over the outputs.
+the tip components, |(k1, k2, tau, k_w)| for the curvatures, the twist and the width curvature,
+so that an output that vanishes (no twist in a pure bend, nearly no k1 in a barrel) is measured
+against the shape's overall curvature; the pitch against itself.
+err_finest, err_richardson and err_converged are the largest over the outputs but the pitch.
 
 Output folder: the point folders, sweep.json (kind "accuracy"), table.csv (as a sweep),
 accuracy.csv (one row per level), accuracy.png (error against wall time, Pareto front) and
@@ -39,12 +46,24 @@ import numpy as np
 import pandas as pd
 
 from .outdir import prepare_output
-from .schema import QUALITY, SceneError
+from .schema import SceneError
 from .sweep import (FolderLock, save_figure, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
                     write_manifest)
 
-OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m")
-SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"), ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m"))
+OUTPUTS = ("tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
+           "width_curvature_per_m")
+# The curvatures' scale includes the width's: a barrel's mid-line is nearly straight (fig3c: k1 =
+# -0.24 1/m) while its width curls at 289 1/m, and its k1 and twist are measured against that.
+SCALE_GROUPS = (("tip_ux_m", "tip_uy_m", "tip_uz_m"),
+                ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m", "width_curvature_per_m"))
+# Outputs with errors of their own that do not enter the largest error: a helix's pitch, relative
+# to itself (meaningful where the strip makes at least HELIX_TURNS turns).
+SHAPE_OUTPUTS = ("helix_pitch_m",)
+HELIX_TURNS = 1.0
+# A diagonal family's extrapolation stands for the converged value only at an observed order of at
+# least this (P3's tips converge at about 2 on the paper's strips); below, the sum of the
+# one-direction families' corrections does
+DIAGONAL_MIN_ORDER = 1.5
 # Differences between levels below this fraction of an output's scale are solver noise (the
 # Newton tolerances are ~1e-6 relative): no order is fitted to them.
 NOISE = 1e-7
@@ -61,6 +80,9 @@ class Family:
     name: str
     levels: tuple[dict[str, Any], ...]
     refined: str | None = None
+    # refines the length and the width together (each level halves every in-plane cell): its
+    # extrapolation holds the directions' cross terms that the sum of one-direction families misses
+    diagonal: bool = False
 
     def ratio(self) -> float | None:
         if not self.refined or len(self.levels) < 2:
@@ -86,7 +108,8 @@ def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0
 
 
 def _preset(name: str) -> dict[str, Any]:
-    return {**QUALITY[name], "clamp_grading": 1.0}
+    """A preset as a scene gets it: the scene's own mesh for that quality (scene-aware on barrels)."""
+    return {"quality": name}
 
 
 # The paper's strips (50 mm long, 1 or 5 mm wide, two 100 um layers): each family refines the
@@ -123,7 +146,30 @@ TRANSIENT = (
 SMOKE = (
     Family("P3-length", tuple(_mesh(3, n, 2, 1) for n in (10, 20, 40)), "elements_length"),
 )
-LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "calibration": CALIBRATION, "presets": PRESETS,
+# The clamp-driven barrels (fig3c, fig4a): the bending boundary layer at the clamp, of width about
+# sqrt(R H) (0.8 mm on the paper's strips), needs elements graded towards it. Each family refines
+# 40 x 4 x (1 + 1), P3, graded 10:1 towards the clamp, in one direction, at a fixed grading (so
+# that every element halves from level to level); the load path runs on 20 x 2 with the same
+# grading (the full-load solve on the level's mesh decides the result). About an hour on 2 cores.
+def _graded(length: int, width: int, layers: int = 1, grading: float = 10.0, order: int = 3) -> dict[str, Any]:
+    return {**_mesh(order, length, width, layers, grading), "path_elements_length": 20, "path_elements_width": 2}
+
+
+CLAMP = (
+    Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
+    Family("P3-length-graded", tuple(_graded(n, 4) for n in (20, 40, 80, 160)), "elements_length"),
+    Family("P3-width-graded", tuple(_graded(40, n) for n in (2, 4, 8, 16)), "elements_width"),
+    Family("P3-grading", tuple(_graded(40, 4, grading=g) for g in (1.0, 3.0, 10.0, 30.0))),
+    Family("P3-thickness-graded", tuple(_graded(40, 4, n) for n in (1, 2)), "elements_top"),
+    Family("P3-both-graded", tuple(_graded(20 * k, 2 * k) for k in (1, 2, 4)), "elements_length", diagonal=True),
+)
+# The coils of Figs. 5(a, b) (4-5 turns): the same families on uniform meshes. A graded mesh
+# coarsens the turns near the tip (fig5b graded 10:1 at 40 x 4: 3 elements per turn there, 150
+# Newton iterations against 24, k1 2 % off).
+COIL = tuple(Family(f.name.replace("-graded", ""),
+                    tuple({**level, "clamp_grading": 1.0} if "clamp_grading" in level else level for level in f.levels),
+                    f.refined, f.diagonal) for f in CLAMP if f.name != "P3-grading")
+LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "clamp": CLAMP, "coil": COIL, "calibration": CALIBRATION, "presets": PRESETS,
                                           "transient": TRANSIENT, "smoke": SMOKE, "coarse": COARSE}
 
 
@@ -143,7 +189,9 @@ def ladder_points(raw: dict[str, Any], ladder: tuple[Family, ...],
             combos.append(combo)
             labels.append({"family": family.name, "level": i})
     points = plan(raw, combos, overrides, str(raw.get("name", "scene")))
-    entries = [{"folder": p.folder, "values": {**label, **p.values}} for p, label in zip(points, labels)]
+    # the mesh each level resolved to (a preset's is the scene's, see _preset)
+    entries = [{"folder": p.folder, "values": {**label, **p.values, **{f"mesh.{k}": p.scene["mesh"][k] for k in MESH_KEYS}}}
+               for p, label in zip(points, labels)]
     return points, entries
 
 
@@ -181,12 +229,13 @@ def _finest(rows: pd.DataFrame) -> pd.Series:
 def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: str, noise: float) -> float:
     """f_converged of the module doc from the converged rows of one element order (NaN without a
     shared level of at least one family of three)."""
-    families = []
+    families, complete = [], []
     for family in ladder:
         ratio = family.ratio()
         levels = rows[rows["family"] == family.name].sort_values("level")
         if ratio is not None and len(levels) == len(family.levels) and len(levels) >= 3:
             families.append((ratio, levels))
+            complete.append(family)
     if not families:
         return math.nan
 
@@ -195,6 +244,14 @@ def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: s
         extrapolated = richardson(values, ratio, noise)[1]
         return extrapolated if math.isfinite(extrapolated) else values[-1]
 
+    diagonal = [(ratio, levels) for (ratio, levels), family in zip(families, complete) if family.diagonal]
+    if diagonal:
+        ratio, levels = diagonal[0]
+        order, extrapolated = richardson([float(v) for v in levels[output].iloc[-3:]], ratio, noise)
+        # only in the asymptotic range: fig4a's tip converges at an observed order of 0.9 from 20 x 2
+        if math.isfinite(extrapolated) and (math.isnan(order) or order >= DIAGONAL_MIN_ORDER):
+            return extrapolated
+    families = [(ratio, levels) for (ratio, levels), family in zip(families, complete) if not family.diagonal]
     if len(families) == 1:
         return limit(*families[0])
     shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
@@ -213,8 +270,8 @@ def reference(table: pd.DataFrame, ladder: tuple[Family, ...]) -> tuple[pd.Serie
         return None
     top = good[good["mesh.order"] == good["mesh.order"].max()]
     finest = _finest(top)
-    scales = {o: _scale(finest, o) or 1.0 for o in OUTPUTS}
-    limits = {o: converged_estimate(top, ladder, o, NOISE * scales[o]) for o in OUTPUTS}
+    scales = {o: _scale(finest, o) or 1.0 for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
+    limits = {o: converged_estimate(top, ladder, o, NOISE * scales[o]) for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
     return finest, scales, limits
 
 
@@ -223,7 +280,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
     acc = table.copy()
     for c in ("err_finest", "err_richardson", "err_converged"):
         acc[c] = math.nan
-    for output in OUTPUTS:
+    for output in (*OUTPUTS, *SHAPE_OUTPUTS):
         for c in ("err_finest_", "err_richardson_", "err_converged_", "order_"):
             acc[c + output] = math.nan
     acc["reference"] = False
@@ -233,7 +290,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
     finest, scales, limits = ref
     acc.loc[acc["folder"] == finest["folder"], "reference"] = True
     converged = acc["converged"].astype(bool)
-    for output in OUTPUTS:
+    for output in (*OUTPUTS, *SHAPE_OUTPUTS):
         acc.loc[converged, "err_finest_" + output] = (acc.loc[converged, output] - finest[output]).abs() / scales[output]
     for family in ladder:
         ratio = family.ratio()
@@ -241,7 +298,7 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
         if ratio is None or len(rows) < 3:
             continue
         last3 = rows.iloc[-3:]
-        for output in OUTPUTS:
+        for output in (*OUTPUTS, *SHAPE_OUTPUTS):
             order, extrapolated = richardson([float(v) for v in last3[output]], ratio, NOISE * scales[output])
             index = acc["family"] == family.name
             acc.loc[index, "order_" + output] = order
@@ -275,14 +332,14 @@ def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str,
     return pd.DataFrame(rows)
 
 
-ACCURACY_COLUMNS = ("family", "level", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
+ACCURACY_COLUMNS = ("family", "level", "mesh.quality", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
                     "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
-                    "dofs", "newton_iterations", "load_steps", "wall_s",
+                    "dofs", "newton_iterations", "load_steps", "turns", "wall_s", "cpu_s",
                     "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson", "err_converged")
 
 
 def select_columns(acc: pd.DataFrame) -> pd.DataFrame:
-    per_output = [f"{prefix}{o}" for o in OUTPUTS
+    per_output = [f"{prefix}{o}" for o in (*OUTPUTS, *SHAPE_OUTPUTS)
                   for prefix in ("", "err_finest_", "err_richardson_", "err_converged_", "order_")]
     settings = [c for c in acc.columns if c.startswith("solver.")]
     return acc[[*ACCURACY_COLUMNS, *settings, *per_output, "error", "folder"]]

@@ -20,7 +20,8 @@ docs/verification.md, "The error estimate of a run").
 
 The relative errors are those the presets promise (PROMISES) and `make accuracy` measures: the
 largest component of the tip's error over |u_tip|, and the errors of k1 and of the twist over
-|(k1, k2, tau)|. A run that solves on one mesh (draft, transient scenes, custom meshes without a
+|(k1, k2, tau, k_w)|, k_w the width curvature (a barrel's mid-line hardly bends: its k1 and twist
+are measured against its curl). A run that solves on one mesh (draft, transient scenes, custom meshes without a
 path mesh) has no second solution: its estimate is null, with the reason.
 """
 from __future__ import annotations
@@ -96,7 +97,7 @@ def error_estimate(scene: dict[str, Any], mode: str, summary: dict[str, Any],
     e_k1 = float(richardson(k1, path["curvature"][0], ratio, ORDERS["curvature_k1"]))
     e_tau = float(richardson(tau, path["twist"], ratio, ORDERS["twist"]))
     tip_scale = float(np.linalg.norm(tip))
-    curvature_scale = math.sqrt(k1 ** 2 + k2 ** 2 + tau ** 2)
+    curvature_scale = math.sqrt(k1 ** 2 + k2 ** 2 + tau ** 2 + (summary.get("width_curvature") or 0.0) ** 2)
     relative = {
         "tip_displacement": float(np.abs(e_tip).max() / tip_scale) if tip_scale > 0 else None,
         "curvature_k1": abs(e_k1) / curvature_scale if curvature_scale > 0 else None,

@@ -1,12 +1,12 @@
 """The error estimate of a run against the true error: python -m hygromorph.estimate_check.
 
-Runs the scenes that have converged values (tests/references/converged.csv: fig3b, fig5a, and
-fig6's end state, solved as the steady scene it ends at) at draft, standard and fine, one FreeFEM
-process at a time, into OUT/<scene>-<quality>/ (a folder whose run converged with the same scene
-is kept: rerun to resume), and prints per run and output the estimated relative error
-(summary.json's error_estimate), the true one against the converged value, and their ratio, as
-a Markdown table (docs/verification.md, "The error estimate of a run"). With run folders as
-arguments it runs nothing and compares those.
+Runs the eight steady paper scenes, whose converged values are in tests/references/converged.csv,
+at draft, standard and fine, one FreeFEM process at a time, into OUT/<scene>-<quality>/ (a folder
+whose run converged with the same scene is kept: rerun to resume), and prints per run and output
+the estimated relative error (summary.json's error_estimate), the true one against the converged
+value, and their ratio, as a Markdown table (docs/verification.md, "The error estimate of a
+run"). With run folders as arguments it runs nothing and compares those (the preset levels of
+`make accuracy`'s studies, for example).
 """
 from __future__ import annotations
 
@@ -22,13 +22,11 @@ import numpy as np
 import pandas as pd
 
 from .outdir import user_path
-from .regression import scene_at
+from .regression import STEADY_SCENES, scene_at
 
 REPO = Path(__file__).resolve().parents[2]
 CONVERGED = REPO / "tests" / "references" / "converged.csv"
-# (scene, overrides): fig6 is transient, and transient scenes solve on one mesh; its end state is
-# the steady scene of the same strip at the ramp's end value (fig4b's, named fig6 here)
-SCENES: tuple[tuple[str, tuple[str, ...]], ...] = (("fig3b", ()), ("fig5a", ()), ("fig6", ('load.kind="steady"',)))
+SCENES = STEADY_SCENES
 QUALITIES = ("draft", "standard", "fine")
 OUTPUTS = ("tip_displacement", "curvature_k1", "twist")
 
@@ -36,7 +34,8 @@ OUTPUTS = ("tip_displacement", "curvature_k1", "twist")
 def true_errors(summary: dict[str, Any], ref: pd.Series) -> dict[str, float]:
     """A run's relative errors against converged values, as the promises count them (estimate.py)."""
     tip_ref = ref[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(dtype=float)
-    kappa = math.sqrt(ref["curvature_k1_per_m"] ** 2 + ref["curvature_k2_per_m"] ** 2 + ref["twist_per_m"] ** 2)
+    kappa = math.sqrt(ref["curvature_k1_per_m"] ** 2 + ref["curvature_k2_per_m"] ** 2 + ref["twist_per_m"] ** 2
+                      + ref["width_curvature_per_m"] ** 2)
     tip = np.asarray(summary["tip_displacement"], dtype=float)
     return {"tip_displacement": float(np.abs(tip - tip_ref).max() / np.linalg.norm(tip_ref)),
             "curvature_k1": abs(summary["curvature"][0] - ref["curvature_k1_per_m"]) / kappa,
@@ -50,17 +49,18 @@ def against_converged(folders: list[Path], converged: Path = CONVERGED) -> pd.Da
     rows = []
     for folder in folders:
         summary = json.loads((folder / "summary.json").read_text())
-        rows_of_scene = values[values["scene"] == summary["scene"]]
+        scene = summary["scene"].split()[0]  # a sweep point's scene is named "<scene> <its settings>"
+        rows_of_scene = values[values["scene"] == scene]
         ref = rows_of_scene.set_index("output")["value"]
         if ref.empty:
-            raise ValueError(f"{converged} has no converged values of {summary['scene']} ({folder})")
+            raise ValueError(f"{converged} has no converged values of {scene} ({folder})")
         quality = tomllib.loads((folder / "scene.toml").read_text())["mesh"]["quality"]
         estimate = summary.get("error_estimate") or {}
         # a reference that is a run itself (fig6: its fine run, not a converged estimate) has no error of its own
         is_reference = rows_of_scene["method"].iloc[0] == "finest run" and max(true_errors(summary, ref).values()) < 1e-9
         for output, true in true_errors(summary, ref).items():
             estimated = (estimate.get("relative") or {}).get(output)
-            rows.append({"folder": str(folder), "scene": summary["scene"], "quality": quality, "output": output,
+            rows.append({"folder": str(folder), "scene": scene, "quality": quality, "output": output,
                          "estimate": estimated,
                          "true": None if is_reference else true,
                          "ratio": estimated / true if estimated is not None and not is_reference and true > 0 else None,
@@ -94,9 +94,9 @@ def run_all(out: Path) -> list[Path]:
     from .run import run_unless_done
 
     folders = []
-    for name, overrides in SCENES:
+    for name in SCENES:
         for quality in QUALITIES:
-            scene = scene_at(name, quality, list(overrides))
+            scene = scene_at(name, quality)
             folders.append(run_unless_done(scene, out / f"{name}-{quality}", "estimate_check"))
     return folders
 

@@ -6,7 +6,8 @@ Runs the paper's steady scenes (Figs. 3-5) at the quality the tests use (draft) 
 The tolerances (tests/references/steady_draft.tolerances.csv) are written by hand, not here.
 With --converged-from DIR (make accuracy) it only collects the converged values of the accuracy
 studies in DIR/*/converged.csv into tests/references/converged.csv (the values each scene is
-measured against, with how each was obtained), and runs nothing.
+measured against, with how each was obtained) and their preset levels into
+tests/references/presets.csv, and runs nothing.
 Review the diff of the CSV before committing it: a reference records what the code computes,
 it is not checked by anything but review.
 """
@@ -30,15 +31,30 @@ from .sweep import write_csv
 QUALITY = "draft"
 
 
-def collect_converged(root: Path, path: Path) -> int:
-    """Concatenates root/*/converged.csv (one accuracy study each) into `path`, sorted by scene."""
+# presets.csv: per scene and preset, the mesh it resolved to and its outputs in the accuracy study
+PRESET_COLUMNS = ("mesh.quality", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
+                  "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
+                  "tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
+                  "width_curvature_per_m", "helix_pitch_m", "turns", "dofs", "newton_iterations", "wall_s", "converged")
+
+
+def collect_converged(root: Path, out: Path) -> int:
+    """Concatenates root/*/converged.csv (one accuracy study each) into out/converged.csv, and the
+    studies' preset levels into out/presets.csv (what tests/test_presets.py holds to the promises)."""
     parts = sorted(root.glob("*/converged.csv"))
     if not parts:
         print(f"references: no {root}/*/converged.csv; run `make accuracy` first", file=sys.stderr)
         return 1
     table = pd.concat([pd.read_csv(p).assign(study=p.parent.name) for p in parts], ignore_index=True)
-    write_csv(table.sort_values(["study", "output"], kind="stable"), path)
-    print(f"references: {len(table)} converged values from {len(parts)} studies in {path}")
+    write_csv(table.sort_values(["study", "output"], kind="stable"), out / "converged.csv")
+    presets = []
+    for p in parts:
+        acc = pd.read_csv(p.parent / "accuracy.csv")
+        rows = acc[acc["family"] == "presets"].sort_values("level")
+        presets.append(rows.reindex(columns=list(PRESET_COLUMNS)).assign(study=p.parent.name))
+    write_csv(pd.concat(presets, ignore_index=True)[["study", *PRESET_COLUMNS]], out / "presets.csv")
+    print(f"references: {len(table)} converged values and {sum(map(len, presets))} preset runs from {len(parts)} "
+          f"studies in {out}")
     return 0
 
 
@@ -52,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.converged_from is not None:
-        return collect_converged(args.converged_from, out / "converged.csv")
+        return collect_converged(args.converged_from, out)
     with tempfile.TemporaryDirectory(prefix="hygromorph-references-") as tmp:
         table = run_scenes(STEADY_SCENES, QUALITY, Path(tmp), args.jobs)
     if not table["converged"].all():

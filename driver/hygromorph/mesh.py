@@ -9,6 +9,7 @@ Physical volumes: 1 top (active) layer, 2 bottom layer. Physical surfaces: 1 cla
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,38 @@ class BoxMesh:
     elements_top: int
     elements_bottom: int
     clamp_grading: float = 1.0  # ratio of the last to the first element length along x (>= 1)
+
+
+def coarsest_element(length: float, elements: int, grading: float) -> float:
+    """The last (largest) element length along x of `elements` graded geometrically by `grading`."""
+    if grading == 1.0 or elements == 1:
+        return length / elements
+    ratio = grading ** (1.0 / (elements - 1))
+    return grading * length * (ratio - 1.0) / (ratio ** elements - 1.0)
+
+
+def grading_within(length: float, elements: int, largest: float, most: float) -> float:
+    """The strongest grading, at most `most`, whose coarsest element is at most `largest` (1 if none is)."""
+    if coarsest_element(length, elements, most) <= largest:
+        return most
+    if coarsest_element(length, elements, 1.0) >= largest:
+        return 1.0
+    low, high = 1.0, most
+    for _ in range(60):  # bisection in log(grading): the coarsest element grows with the grading
+        middle = (low * high) ** 0.5
+        low, high = (middle, high) if coarsest_element(length, elements, middle) <= largest else (low, middle)
+    return math.floor(low * 10.0) / 10.0  # rounded down to a tenth: the coarsest element stays within `largest`
+
+
+def nested_grading(grading: float, elements: int, coarser: int) -> float:
+    """The grading of a row of `coarser` elements whose nodes are every k-th node of `elements`
+    graded by `grading` (k = elements / coarser): a geometric row of ratio q grouped k by k is one
+    of ratio q^k, so the coarse row's grading is grading^((elements - k) / (elements - 1)). Rows
+    that do not divide keep `grading` (not nested)."""
+    if grading == 1.0 or coarser >= elements or elements % coarser:
+        return grading
+    k = elements // coarser
+    return grading ** ((elements - k) / (elements - 1))
 
 
 def write_box_mesh(spec: BoxMesh, path: Path) -> Path:

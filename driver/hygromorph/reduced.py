@@ -278,6 +278,17 @@ def estimate(scene: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+# A clamp-driven barrel: the width curls (|K_yy|) more than BARREL times the mid-line bends or twists,
+# so that the strip's bending along its length is all in the clamp's boundary layer (fig3c, fig4a).
+BARREL = 3.0
+
+
+def clamp_driven_barrel(out: dict[str, Any]) -> bool:
+    """Whether an estimate (estimate()) is a barrel whose bend comes from the clamp alone."""
+    k1, tau, kw = out["curvature"][0], out["twist"], out["width_curvature"]
+    return abs(kw) > BARREL * max(abs(k1), abs(tau))
+
+
 NARROW, WIDE = 3.0, 30.0  # ribbon parameter W^2 |K0| / H: Gaussian-curvature energy ~ parameter^2 / 60
 
 

@@ -26,7 +26,7 @@ import pandas as pd
 
 from . import __version__
 from .freefem import FreeFemError, check_freefem, run_script
-from .mesh import BoxMesh, write_box_mesh
+from .mesh import BoxMesh, nested_grading, write_box_mesh
 from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # noqa: F401 (re-exported)
 from .schema import SceneError
 from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, relative_humidity, scene_hash, to_toml
@@ -76,10 +76,14 @@ def read_result(path: Path) -> dict[str, float]:
 
 
 def base_mesh(scene: dict[str, Any], along: int | None = None, across: int | None = None) -> BoxMesh:
-    """The scene's mesh, or with `along` x `across` cells in plane (the load path's mesh)."""
+    """The scene's mesh, or with `along` x `across` cells in plane (the load path's mesh, graded so that
+    its nodes along x are nodes of the scene's mesh: the path's solution then starts the final solve
+    without the kinks of an interpolation across element boundaries)."""
     g, m = scene["geometry"], scene["mesh"]
-    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], along or m["elements_length"],
-                   across or m["elements_width"], m["elements_top"], m["elements_bottom"], m["clamp_grading"])
+    n = along or m["elements_length"]
+    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], n,
+                   across or m["elements_width"], m["elements_top"], m["elements_bottom"],
+                   nested_grading(m["clamp_grading"], m["elements_length"], n))
 
 
 def mesh_arguments(scene: dict[str, Any], mode: str, raw: Path) -> list[str]:
@@ -274,7 +278,7 @@ def guess_arguments(scene: dict[str, Any]) -> list[str]:
     the start of steady.edp's full-load Newton attempt (edp/hm_shape_guess.idp); none for "path"."""
     if scene["solver"].get("start", "path") != "reduced" or scene["boundary"]["support"] != "clamp":
         return []
-    from .reduced import CLAMP_LAYER, estimate
+    from .reduced import CLAMP_LAYER, clamp_driven_barrel, estimate
     from .swelling import SwellingError
     try:
         e = estimate(scene)
@@ -284,8 +288,7 @@ def guess_arguments(scene: dict[str, Any]) -> list[str]:
     k1, tau, kw = e["curvature"][0], e["twist"], e["width_curvature"]
     # over the clamp layer the mid-line bends without twisting; with the helix's k1 (a kink in k1 there
     # cost fig3b 5 more iterations), but with the clamp's own k1 on a barrel, whose bend is all there
-    barrel = abs(kw) > 3 * max(abs(k1), abs(tau))
-    values = {"k1": k1, "tau": tau, "width_curvature": kw, "clamp_k1": e["clamp_curvature"] if barrel else k1,
+    values = {"k1": k1, "tau": tau, "width_curvature": kw, "clamp_k1": e["clamp_curvature"] if clamp_driven_barrel(e) else k1,
               "clamp_layer": min(CLAMP_LAYER * g["width"], g["length"]), "stretch": e["midline_stretch"]}
     return [arg for name, value in values.items() for arg in (f"-hm_guess_{name}", repr(float(value)))]
 

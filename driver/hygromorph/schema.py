@@ -114,7 +114,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "elements_width": Key(int, 4, "", "elements across the width, even (quality = custom)", low=2, high=1000),
         "elements_top": Key(int, 1, "", "elements through the top layer (quality = custom)", low=1, high=100),
         "elements_bottom": Key(int, 1, "", "elements through the bottom layer (quality = custom)", low=1, high=100),
-        "clamp_grading": Key(float, 1.0, "", "last-to-first element length ratio along x (1 = uniform)", low=1.0, high=100.0),
+        "clamp_grading": Key(float, 1.0, "", "last-to-first element length ratio along x (1 = uniform); unless set, the "
+                              "presets choose it on clamped strips (docs/numerics.md, Quality presets)", low=1.0, high=100.0),
         "order": Key(int, 2, "", "polynomial order of the displacement (1 locks in bending; 2 or 3) (quality = custom)",
                      choices=(1, 2, 3)),
         "refine": Key(int, 1, "", "the final mesh splits each element of the base mesh refine^3 times; the load path "
@@ -239,6 +240,22 @@ QUALITY: dict[str, dict[str, int]] = {
     "standard": {"elements_length": 40, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
     "fine": {"elements_length": 80, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
 }
+# The presets on a clamp-driven barrel (reduced.clamp_driven_barrel: fig3c, fig4a), whose bend
+# along the strip is all in the clamp's boundary layer, about sqrt(R H) = 0.8 mm long, and at the
+# clamp's corners: elements graded 30:1 towards the clamp and twice as many across the width
+# (four times at fine), so that each preset keeps its promise there too (docs/performance.md,
+# "make accuracy"). A scene that sets mesh.clamp_grading itself keeps its own.
+BARREL_QUALITY: dict[str, dict[str, Any]] = {
+    "draft": {"elements_width": 4, "clamp_grading": 30.0},
+    "standard": {"elements_width": 8, "clamp_grading": 30.0},
+    "fine": {"elements_width": 16, "clamp_grading": 30.0},
+}
+# The fine preset on the other clamped strips: graded towards the clamp (its bending boundary layer
+# moved fig3b's tip by 0.4 % at 80 x 4 uniform) as far as its coarsest element keeps
+# FINE_ELEMENTS_PER_TURN elements per turn of the reduced model's helix, and at most
+# MAX_CLAMP_GRADING (fig5b's coil of 5 turns stays uniform; fig3b's 1.7 turns grade 17:1).
+FINE_ELEMENTS_PER_TURN = 16
+MAX_CLAMP_GRADING = 30.0
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.

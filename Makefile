@@ -52,18 +52,23 @@ references: setup
 figures: setup
 	$(HYGROMORPH) figures --out results/figures --from results $(if $(QUALITY),--quality $(QUALITY))
 
-# Accuracy versus wall time: the `paper` ladder of discretisations (presets, refinements along the
-# length, width and thickness, P2, graded, P1) on Fig. 3(b), the `calibration` ladder (presets,
-# length, width) on Fig. 5(a), the presets on Fig. 6; then the converged values each is measured
-# against into tests/references/converged.csv (review the diff before committing it). A
-# benchmark, not a test: hours on 2 cores, one run at a time so that wall times are not
-# disturbed; resumable (rerun it).
+# Accuracy versus wall time on every paper scene: the `clamp` ladder (the presets, and P3 refined
+# along the length, across the width, both at once and through the layers on a mesh graded
+# towards the clamp, and the grading itself) on Figs. 3 and 4, the same on uniform meshes (`coil`)
+# on the coils of Fig. 5, the presets on Figs. 6 and 7 (quasi-static);
+# then their converged values and preset runs into tests/references/converged.csv and
+# presets.csv (review the diff before committing them; tests/test_presets.py holds the presets to
+# their promises), and the table of docs/performance.md on stdout. A benchmark, not a test: about
+# 2 hours on 2 cores, one run at a time so that wall times are not disturbed; resumable (rerun it).
+ACCURACY_CLAMP := fig3a fig3b fig3c fig4a fig4b fig4c
+ACCURACY_COIL := fig5a fig5b
 .PHONY: accuracy
 accuracy: setup
-	$(HYGROMORPH) accuracy cases/fig3b.toml --out results/accuracy/fig3b --ladder paper
-	$(HYGROMORPH) accuracy cases/fig5a.toml --out results/accuracy/fig5a --ladder calibration
-	$(HYGROMORPH) accuracy cases/fig6.toml --out results/accuracy/fig6 --ladder presets
+	for s in $(ACCURACY_CLAMP); do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder clamp || exit 1; done
+	for s in $(ACCURACY_COIL); do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder coil || exit 1; done
+	for s in fig6 fig7; do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder presets || exit 1; done
 	$(VENV)/bin/python -m hygromorph.references --converged-from results/accuracy
+	$(VENV)/bin/python -m hygromorph.accuracy_report results/accuracy/*/
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,

@@ -27,6 +27,7 @@ TIP = ("tip_ux_m", "tip_uy_m", "tip_uz_m")
 ERRORS = (("tip", tuple(f"err_converged_{c}" for c in TIP)), ("k1", ("err_converged_curvature_k1_per_m",)),
           ("twist", ("err_converged_twist_per_m",)), ("pitch", ("err_converged_helix_pitch_m",)))
 PROMISED = ("tip", "k1", "twist")
+HELIX_TWIST = 0.05  # |tau| / |k1| from which a strip of a turn or more is a helix (fig5a: 0.09)
 
 
 def _mesh_label(row: pd.Series) -> str:
@@ -44,7 +45,9 @@ def preset_rows(study: Path) -> list[dict]:
     manifest = json.loads((study / "sweep.json").read_text())
     scene = manifest.get("scene") or study.name
     finest = acc[acc["reference"].astype(bool)]
-    helix = len(finest) > 0 and float(finest["turns"].fillna(0.0).iloc[0]) >= HELIX_TURNS
+    # a helix: a turn or more, with a twist (a roll's pitch is ~0, and its relative error says nothing)
+    helix = (len(finest) > 0 and float(finest["turns"].fillna(0.0).iloc[0]) >= HELIX_TURNS
+             and abs(float(finest["twist_per_m"].iloc[0])) >= HELIX_TWIST * abs(float(finest["curvature_k1_per_m"].iloc[0])))
     rows = []
     for _, r in acc[acc["family"] == "presets"].sort_values("level").iterrows():
         row = {"scene": scene, "preset": PRESETS[int(r["level"])], "mesh": _mesh_label(r)}

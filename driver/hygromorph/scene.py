@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, FINE_ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, MAX_CLAMP_GRADING, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
+from .schema import (BARREL_QUALITY, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, MAX_CLAMP_GRADING, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
                      SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
@@ -203,19 +203,17 @@ def _apply_quality(scene: dict[str, Any], raw: dict[str, Any]) -> None:
         if explicit:
             raise SceneError(f"mesh.{explicit[0]}", f"explicit sizes need mesh.quality = 'custom' (it is '{mesh['quality']}')")
         mesh.update(QUALITY[mesh["quality"]])
-        if "clamp_grading" not in raw.get("mesh", {}):
-            mesh.update(_clamp_grading(scene))
+        mesh.update(_scene_aware(scene, "clamp_grading" in raw.get("mesh", {})))
         # the preset's load path on a coarser mesh is a saving, not a requirement: a scene whose
         # layers are too thin for that mesh follows the path on its own mesh
         if path_mesh_differs(mesh) and _worst_aspect(scene["geometry"], mesh, *path_mesh_counts(mesh))[0] > MAX_ASPECT_RATIO:
             mesh.update(path_elements_length=0, path_elements_width=0)
 
 
-def _clamp_grading(scene: dict[str, Any]) -> dict[str, Any]:
-    """The scene-aware part of a preset on a clamped strip, from the reduced model's shape: a barrel's
-    mesh (BARREL_QUALITY), or at fine the grading its turns allow (FINE_ELEMENTS_PER_TURN)."""
-    if scene["boundary"]["support"] != "clamp":
-        return {}
+def _scene_aware(scene: dict[str, Any], own_grading: bool) -> dict[str, Any]:
+    """The scene-aware part of a preset, from the reduced model's shape: elements along the length
+    for its turns (ELEMENTS_PER_TURN); on a clamped strip without a grading of its own, a barrel's
+    mesh (BARREL_QUALITY), or at fine the grading its turns allow."""
     from .mesh import grading_within
     from .reduced import clamp_driven_barrel, estimate
     from .swelling import SwellingError
@@ -223,14 +221,18 @@ def _clamp_grading(scene: dict[str, Any]) -> dict[str, Any]:
         shape = estimate(scene)
     except (SwellingError, ArithmeticError, ValueError, np.linalg.LinAlgError):
         return {}  # no reduced shape (as run.guess_arguments): the plain preset
-    mesh, length = scene["mesh"], scene["geometry"]["length"]
+    mesh, length, quality = scene["mesh"], scene["geometry"]["length"], scene["mesh"]["quality"]
+    turns = shape["turns"] or 0.0
+    along = max(mesh["elements_length"], math.ceil(ELEMENTS_PER_TURN[quality] * turns))
+    changes: dict[str, Any] = {"elements_length": along}
+    if scene["boundary"]["support"] != "clamp" or own_grading:
+        return changes
     if clamp_driven_barrel(shape):
-        return BARREL_QUALITY[mesh["quality"]]
-    if mesh["quality"] != "fine":
-        return {}
-    per_turn = length / shape["turns"] if shape["turns"] else math.inf
-    return {"clamp_grading": grading_within(length, mesh["elements_length"], per_turn / FINE_ELEMENTS_PER_TURN,
-                                            MAX_CLAMP_GRADING)}
+        return {**changes, **BARREL_QUALITY[quality]}
+    if quality == "fine":
+        per_turn = length / turns if turns else math.inf
+        changes["clamp_grading"] = grading_within(length, along, per_turn / ELEMENTS_PER_TURN["fine"], MAX_CLAMP_GRADING)
+    return changes
 
 
 def _check_consistency(scene: dict[str, Any]) -> None:

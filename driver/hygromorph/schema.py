@@ -250,11 +250,14 @@ BARREL_QUALITY: dict[str, dict[str, Any]] = {
     "standard": {"elements_width": 8, "clamp_grading": 30.0},
     "fine": {"elements_width": 16, "clamp_grading": 30.0},
 }
+# Elements along the length per turn of the reduced model's helix that each preset keeps at least
+# (fig5b's 5 turns: draft 25 elements, 6.1 % off in the tip with 20; standard and fine keep 40
+# and 80 up to 5 turns).
+ELEMENTS_PER_TURN: dict[str, int] = {"draft": 5, "standard": 8, "fine": 16}
 # The fine preset on the other clamped strips: graded towards the clamp (its bending boundary layer
 # moved fig3b's tip by 0.4 % at 80 x 4 uniform) as far as its coarsest element keeps
-# FINE_ELEMENTS_PER_TURN elements per turn of the reduced model's helix, and at most
-# MAX_CLAMP_GRADING (fig5b's coil of 5 turns stays uniform; fig3b's 1.7 turns grade 17:1).
-FINE_ELEMENTS_PER_TURN = 16
+# ELEMENTS_PER_TURN["fine"] elements per turn, and at most MAX_CLAMP_GRADING (fig5b's coil of 5
+# turns stays uniform; fig3b's 1.7 turns grade 17:1).
 MAX_CLAMP_GRADING = 30.0
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs

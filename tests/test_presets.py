@@ -1,0 +1,137 @@
+"""The presets keep their promises on every paper scene (issue 22), read from the reference files.
+
+tests/references/converged.csv holds each steady paper scene's converged values (`make accuracy`:
+Richardson extrapolation along the length and across the width of a mesh graded towards the
+clamp, the ladder `clamp`), and tests/references/presets.csv the outputs of its draft, standard
+and fine runs in that study. Promises (estimate.PROMISES): draft within 5 %, standard 1 %, fine
+0.3 %, in the largest tip component over |u_tip| and in k1 and the twist over |(k1, k2, tau, k_w)|.
+The draft regression references (steady_draft.csv, which `make check` compares runs with) must
+keep draft's promise too, and the presets in presets.csv must be the meshes the presets resolve
+to today (otherwise the study is stale: rerun `make accuracy`). Runs nothing heavy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import REFERENCES
+from hygromorph.estimate import PROMISES
+from hygromorph.mesh import coarsest_element, grading_within
+from hygromorph.reduced import estimate
+from hygromorph.regression import STEADY_SCENES, scene_at
+from hygromorph.schema import BARREL_QUALITY, ELEMENTS_PER_TURN, MAX_CLAMP_GRADING, QUALITY
+
+CONVERGED = pd.read_csv(REFERENCES / "converged.csv")
+PRESETS = pd.read_csv(REFERENCES / "presets.csv")
+DRAFT = pd.read_csv(REFERENCES / "steady_draft.csv").set_index("scene")
+MESH = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading",
+        "path_elements_length", "path_elements_width")
+
+
+def converged(scene: str) -> pd.Series:
+    values = CONVERGED[CONVERGED["scene"] == scene].set_index("output")["value"]
+    assert not values.empty, f"converged.csv has no values of {scene}: run `make accuracy`"
+    return values
+
+
+def relative_errors(tip: np.ndarray, k1: float, tau: float, ref: pd.Series) -> dict[str, float]:
+    """The errors as the promises count them."""
+    tip_ref = ref[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float)
+    kappa = math.sqrt(sum(ref[c] ** 2 for c in ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
+                                                 "width_curvature_per_m")))
+    return {"tip": float(np.abs(tip - tip_ref).max() / np.linalg.norm(tip_ref)),
+            "k1": abs(k1 - ref["curvature_k1_per_m"]) / kappa, "twist": abs(tau - ref["twist_per_m"]) / kappa}
+
+
+def preset_row(scene: str, quality: str) -> pd.Series:
+    rows = PRESETS[(PRESETS["study"] == scene) & (PRESETS["mesh.quality"] == quality)]
+    assert len(rows) == 1, f"presets.csv has {len(rows)} {quality} rows of {scene}: run `make accuracy`"
+    return rows.iloc[0]
+
+
+# Where a preset does not keep its promise (docs/performance.md, "make accuracy"), with why; the
+# test below then checks that it still misses, so that the entry goes when a fix lands.
+KNOWN_MISSES: dict[tuple[str, str], str] = {
+    # the width families converge at an observed order of about 1 (fig4b) and 0.6 (fig5b): the
+    # converged k1 and twist lie an extrapolation beyond the finest runs, and fine is as far from
+    # them as standard (fig4b 0.8 %) or 0.4 % (fig5b's k1)
+    ("fig4b", "fine"): "k1 and twist 0.7-0.8 % off a converged estimate that the width direction leaves uncertain",
+    ("fig5b", "fine"): "k1 0.4 % off a converged estimate that the width direction leaves uncertain",
+}
+
+
+def preset_errors(scene: str, quality: str) -> dict[str, float]:
+    row = preset_row(scene, quality)
+    assert row["converged"]
+    return relative_errors(row[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float), row["curvature_k1_per_m"],
+                           row["twist_per_m"], converged(scene))
+
+
+@pytest.mark.parametrize("quality", tuple(PROMISES))
+@pytest.mark.parametrize("scene", STEADY_SCENES)
+def test_each_preset_is_within_its_promise_of_the_converged_values(scene: str, quality: str) -> None:
+    errors = preset_errors(scene, quality)
+    if (scene, quality) in KNOWN_MISSES:
+        assert max(errors.values()) > PROMISES[quality], f"{scene} at {quality} keeps its promise now: drop it from KNOWN_MISSES"
+    else:
+        assert max(errors.values()) <= PROMISES[quality], errors
+
+
+@pytest.mark.parametrize("quality", tuple(PROMISES))
+@pytest.mark.parametrize("scene", STEADY_SCENES)
+def test_the_study_ran_the_mesh_each_preset_resolves_to_today(scene: str, quality: str) -> None:
+    mesh = scene_at(scene, quality)["mesh"]
+    row = preset_row(scene, quality)
+    assert {k: float(row[f"mesh.{k}"]) for k in MESH} == {k: float(mesh[k]) for k in MESH}
+
+
+@pytest.mark.parametrize("scene", STEADY_SCENES)
+def test_the_draft_regression_references_keep_drafts_promise(scene: str) -> None:
+    ref = DRAFT.loc[scene]
+    errors = relative_errors(ref[["tip_ux", "tip_uy", "tip_uz"]].to_numpy(float), ref["k1"], ref["tau"], converged(scene))
+    assert max(errors.values()) <= PROMISES["draft"], errors
+
+
+def test_a_clamp_driven_barrel_gets_graded_elements_and_more_across_the_width() -> None:
+    for scene in ("fig3c", "fig4a"):
+        for quality, mesh in BARREL_QUALITY.items():
+            resolved = scene_at(scene, quality)["mesh"]
+            assert {k: resolved[k] for k in mesh} == mesh, (scene, quality)
+    # a scene's own grading stands, and the rest of the preset with it
+    own = scene_at("fig3c", "standard", ["mesh.clamp_grading=2.0"])["mesh"]
+    assert own["clamp_grading"] == 2.0 and own["elements_width"] == QUALITY["standard"]["elements_width"]
+
+
+def test_fine_grades_other_clamped_strips_as_far_as_their_turns_allow() -> None:
+    for scene in ("fig3a", "fig3b", "fig4b", "fig4c", "fig5a", "fig5b"):
+        mesh, g = scene_at(scene, "fine")["mesh"], scene_at(scene, "fine")["geometry"]
+        turns = estimate(scene_at(scene, "fine"))["turns"]
+        largest = coarsest_element(g["length"], mesh["elements_length"], mesh["clamp_grading"])
+        assert largest <= g["length"] / turns / ELEMENTS_PER_TURN["fine"] * (1 + 1e-9) or mesh["clamp_grading"] == 1.0
+        assert 1.0 <= mesh["clamp_grading"] <= MAX_CLAMP_GRADING
+        assert scene_at(scene, "standard")["mesh"]["clamp_grading"] == 1.0
+    assert scene_at("fig5b", "fine")["mesh"]["clamp_grading"] == 1.0  # five turns: uniform
+    assert scene_at("fig3b", "fine")["mesh"]["clamp_grading"] > 10.0  # 1.7 turns: strongly graded
+
+
+def test_each_preset_keeps_its_elements_per_turn_along_the_length() -> None:
+    for scene in STEADY_SCENES:
+        for quality in PROMISES:
+            resolved = scene_at(scene, quality)
+            turns = estimate(resolved)["turns"] or 0.0
+            assert resolved["mesh"]["elements_length"] >= ELEMENTS_PER_TURN[quality] * turns
+            assert resolved["mesh"]["elements_length"] >= QUALITY[quality]["elements_length"]
+    assert scene_at("fig5b", "draft")["mesh"]["elements_length"] == 25  # 4.96 turns
+    assert scene_at("fig3b", "draft")["mesh"]["elements_length"] == 20
+
+
+def test_the_coarsest_element_of_a_graded_row_and_the_grading_that_bounds_it() -> None:
+    assert coarsest_element(1.0, 4, 1.0) == 0.25
+    # 1 + 2 + 4 = 7 parts, grading 4: the last is 4/7
+    assert coarsest_element(1.0, 3, 4.0) == pytest.approx(4.0 / 7.0)
+    g = grading_within(1.0, 40, 0.05, 30.0)
+    assert coarsest_element(1.0, 40, g) <= 0.05 < coarsest_element(1.0, 40, g + 0.1)
+    assert grading_within(1.0, 40, 0.01, 30.0) == 1.0 and grading_within(1.0, 40, 0.9, 30.0) == 30.0

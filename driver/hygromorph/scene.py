@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, MAX_CLAMP_GRADING, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO, QUALITY, QUALITY_KEYS, SCHEMA, Key,
-                     SceneError, layer_defaults, layer_keys)
+from .schema import (BARREL_QUALITY, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO,
+                     MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
 

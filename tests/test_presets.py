@@ -11,14 +11,13 @@ to today (otherwise the study is stale: rerun `make accuracy`). Runs nothing hea
 """
 from __future__ import annotations
 
-import math
 
-import numpy as np
 import pandas as pd
 import pytest
 
 from conftest import REFERENCES
 from hygromorph.estimate import PROMISES
+from hygromorph.estimate_check import errors_against
 from hygromorph.mesh import coarsest_element, grading_within
 from hygromorph.reduced import estimate
 from hygromorph.regression import STEADY_SCENES, scene_at
@@ -35,15 +34,6 @@ def converged(scene: str) -> pd.Series:
     values = CONVERGED[CONVERGED["scene"] == scene].set_index("output")["value"]
     assert not values.empty, f"converged.csv has no values of {scene}: run `make accuracy`"
     return values
-
-
-def relative_errors(tip: np.ndarray, k1: float, tau: float, ref: pd.Series) -> dict[str, float]:
-    """The errors as the promises count them."""
-    tip_ref = ref[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float)
-    kappa = math.sqrt(sum(ref[c] ** 2 for c in ("curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
-                                                 "width_curvature_per_m")))
-    return {"tip": float(np.abs(tip - tip_ref).max() / np.linalg.norm(tip_ref)),
-            "k1": abs(k1 - ref["curvature_k1_per_m"]) / kappa, "twist": abs(tau - ref["twist_per_m"]) / kappa}
 
 
 def preset_row(scene: str, quality: str) -> pd.Series:
@@ -66,7 +56,7 @@ KNOWN_MISSES: dict[tuple[str, str], str] = {
 def preset_errors(scene: str, quality: str) -> dict[str, float]:
     row = preset_row(scene, quality)
     assert row["converged"]
-    return relative_errors(row[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float), row["curvature_k1_per_m"],
+    return errors_against(row[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float), row["curvature_k1_per_m"],
                            row["twist_per_m"], converged(scene))
 
 
@@ -91,7 +81,7 @@ def test_the_study_ran_the_mesh_each_preset_resolves_to_today(scene: str, qualit
 @pytest.mark.parametrize("scene", STEADY_SCENES)
 def test_the_draft_regression_references_keep_drafts_promise(scene: str) -> None:
     ref = DRAFT.loc[scene]
-    errors = relative_errors(ref[["tip_ux", "tip_uy", "tip_uz"]].to_numpy(float), ref["k1"], ref["tau"], converged(scene))
+    errors = errors_against(ref[["tip_ux", "tip_uy", "tip_uz"]].to_numpy(float), ref["k1"], ref["tau"], converged(scene))
     assert max(errors.values()) <= PROMISES["draft"], errors
 
 

@@ -39,11 +39,14 @@ def _mesh_label(row: pd.Series) -> str:
             + (f", path {path} x {int(row['mesh.path_elements_width'])}" if path else ""))
 
 
-def preset_rows(study: Path) -> list[dict]:
-    """The rows of one study's presets: errors against its converged estimate (NaN where it has none)."""
-    acc = pd.read_csv(study / "accuracy.csv")
+def read_study(study: Path) -> tuple[pd.DataFrame, str]:
+    """A study's accuracy.csv and its scene's name."""
     manifest = json.loads((study / "sweep.json").read_text())
-    scene = manifest.get("scene") or study.name
+    return pd.read_csv(study / "accuracy.csv"), manifest.get("scene") or study.name
+
+
+def preset_rows(acc: pd.DataFrame, scene: str) -> list[dict]:
+    """The rows of one study's presets: errors against its converged estimate (NaN where it has none)."""
     finest = acc[acc["reference"].astype(bool)]
     # a helix: a turn or more, with a twist (a roll's pitch is ~0, and its relative error says nothing)
     helix = (len(finest) > 0 and float(finest["turns"].fillna(0.0).iloc[0]) >= HELIX_TURNS
@@ -63,10 +66,8 @@ def preset_rows(study: Path) -> list[dict]:
     return rows
 
 
-def order_rows(study: Path) -> list[dict]:
+def order_rows(acc: pd.DataFrame, scene: str) -> list[dict]:
     """The observed orders of the tip (largest component), k1 and twist per refinement family."""
-    acc = pd.read_csv(study / "accuracy.csv")
-    manifest = json.loads((study / "sweep.json").read_text())
     rows = []
     largest = max(TIP, key=lambda c: abs(float(acc[c].iloc[-1])))
     for family, group in acc.groupby("family", sort=False):
@@ -75,7 +76,7 @@ def order_rows(study: Path) -> list[dict]:
                    ("width curvature", "width_curvature_per_m"))}
         if all(pd.isna(v) for v in orders.values()):
             continue
-        rows.append({"scene": manifest.get("scene") or study.name, "family": family, **orders})
+        rows.append({"scene": scene, "family": family, **orders})
     return rows
 
 
@@ -114,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"accuracy_report: no accuracy.csv in {', '.join(map(str, missing))}: run `make accuracy` first",
               file=sys.stderr)
         return 1
-    presets = pd.DataFrame([row for s in studies for row in preset_rows(s)])
-    orders = pd.DataFrame([row for s in studies for row in order_rows(s)])
+    read = [read_study(s) for s in studies]
+    presets = pd.DataFrame([row for acc, scene in read for row in preset_rows(acc, scene)])
+    orders = pd.DataFrame([row for acc, scene in read for row in order_rows(acc, scene)])
     if args.csv:
         presets.to_csv(args.csv, index=False)
     print(markdown(presets, orders))

@@ -31,15 +31,21 @@ QUALITIES = ("draft", "standard", "fine")
 OUTPUTS = ("tip_displacement", "curvature_k1", "twist")
 
 
-def true_errors(summary: dict[str, Any], ref: pd.Series) -> dict[str, float]:
-    """A run's relative errors against converged values, as the promises count them (estimate.py)."""
+def errors_against(tip: Any, k1: float, tau: float, ref: pd.Series) -> dict[str, float]:
+    """Relative errors of a tip, k1 and twist against converged values (ref: converged.csv's values
+    by output), as the promises count them (estimate.py)."""
     tip_ref = ref[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(dtype=float)
     kappa = math.sqrt(ref["curvature_k1_per_m"] ** 2 + ref["curvature_k2_per_m"] ** 2 + ref["twist_per_m"] ** 2
                       + ref["width_curvature_per_m"] ** 2)
-    tip = np.asarray(summary["tip_displacement"], dtype=float)
+    tip = np.asarray(tip, dtype=float)
     return {"tip_displacement": float(np.abs(tip - tip_ref).max() / np.linalg.norm(tip_ref)),
-            "curvature_k1": abs(summary["curvature"][0] - ref["curvature_k1_per_m"]) / kappa,
-            "twist": abs(summary["twist"] - ref["twist_per_m"]) / kappa}
+            "curvature_k1": abs(k1 - ref["curvature_k1_per_m"]) / kappa,
+            "twist": abs(tau - ref["twist_per_m"]) / kappa}
+
+
+def true_errors(summary: dict[str, Any], ref: pd.Series) -> dict[str, float]:
+    """A run's relative errors against converged values."""
+    return errors_against(summary["tip_displacement"], summary["curvature"][0], summary["twist"], ref)
 
 
 def against_converged(folders: list[Path], converged: Path = CONVERGED) -> pd.DataFrame:
@@ -57,8 +63,9 @@ def against_converged(folders: list[Path], converged: Path = CONVERGED) -> pd.Da
         quality = tomllib.loads((folder / "scene.toml").read_text())["mesh"]["quality"]
         estimate = summary.get("error_estimate") or {}
         # a reference that is a run itself (fig6: its fine run, not a converged estimate) has no error of its own
-        is_reference = rows_of_scene["method"].iloc[0] == "finest run" and max(true_errors(summary, ref).values()) < 1e-9
-        for output, true in true_errors(summary, ref).items():
+        errors = true_errors(summary, ref)
+        is_reference = rows_of_scene["method"].iloc[0] == "finest run" and max(errors.values()) < 1e-9
+        for output, true in errors.items():
             estimated = (estimate.get("relative") or {}).get(output)
             rows.append({"folder": str(folder), "scene": scene, "quality": quality, "output": output,
                          "estimate": estimated,

@@ -54,8 +54,10 @@ figures: setup
 
 # Accuracy versus wall time on every paper scene: the `clamp` ladder (the presets, and P3 refined
 # along the length, across the width, both at once and through the layers on a mesh graded
-# towards the clamp, and the grading itself) on Figs. 3 and 4, the same on uniform meshes (`coil`)
-# on the coils of Fig. 5, the presets on Figs. 6 and 7 (quasi-static);
+# towards the clamp, across the width on rows graded towards the free edges, and the grading
+# itself) on Figs. 3 and 4, the same on uniform rows along the length (`coil`) on the coils of
+# Fig. 5, the presets on Figs. 6 and 7 (quasi-static; measured against Figs. 4(b) and 5(a), the
+# steady states their ramps end at);
 # then their converged values and preset runs into tests/references/converged.csv and
 # presets.csv (review the diff before committing them; tests/test_presets.py holds the presets to
 # their promises), and the table of docs/performance.md on stdout. A benchmark, not a test: about
@@ -68,7 +70,7 @@ accuracy: setup
 	for s in $(ACCURACY_COIL); do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder coil || exit 1; done
 	for s in fig6 fig7; do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder presets || exit 1; done
 	$(VENV)/bin/python -m hygromorph.references --converged-from results/accuracy
-	$(VENV)/bin/python -m hygromorph.accuracy_report results/accuracy/*/
+	$(VENV)/bin/python -m hygromorph.accuracy_report results/accuracy/*/ --ends-at fig6=fig4b --ends-at fig7=fig5a
 
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,

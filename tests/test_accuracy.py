@@ -158,3 +158,22 @@ def test_converged_values_are_written_and_collected_beside_the_references(ladder
     presets = pd.read_csv(tmp_path / "presets.csv")
     assert "mesh.clamp_grading" in presets and "tip_uz_m" in presets and len(presets) == 0
     assert collect_converged(tmp_path / "nothing", tmp_path / "none") == 1
+
+
+def test_a_family_on_edge_graded_rows_adds_its_limit_without_holding_the_shared_level():
+    # uniform rows: f = 2 + 0.3 hx^2 + 0.05 hy^3; rows graded towards the edges converge to the same
+    # limit from elsewhere, g = 2 + 0.3 hx^2 + 0.02 hy^3; the shared level is the x family's (1, 1)
+    from hygromorph.accuracy import Family, converged_estimate
+
+    ladder = (Family("x", tuple({"n": n} for n in (1, 2, 4)), "n"),
+              Family("y-edges", tuple({"n": n} for n in (1, 2, 4)), "n", own_base=True))
+    rows = [{"family": "x", "level": i, "folder": f"x{n}", "out": 2.0 + 0.3 / n ** 2 + 0.05,
+             "mesh.elements_length": 10 * n, "mesh.elements_width": 4, "mesh.edge_grading": 1.0}
+            for i, n in enumerate((1, 2, 4))]
+    rows += [{"family": "y-edges", "level": i, "folder": f"y{n}", "out": 2.0 + 0.3 + 0.02 / n ** 3,
+              "mesh.elements_length": 10, "mesh.elements_width": 4 * n, "mesh.edge_grading": 4.0}
+             for i, n in enumerate((1, 2, 4))]
+    assert converged_estimate(pd.DataFrame(rows), ladder, "out", 0.0) == pytest.approx(2.0, abs=1e-12)
+    # no level of the x family is the graded family's but for its grading: no estimate
+    shifted = [{**r, "mesh.elements_width": 6} if r["family"] == "x" else r for r in rows]
+    assert math.isnan(converged_estimate(pd.DataFrame(shifted), ladder, "out", 0.0))

@@ -47,7 +47,7 @@ def test_richardson_recovers_the_error_of_a_value_that_converges_at_the_order_us
 
 def test_the_ratio_is_that_of_the_in_plane_cell_sizes_of_the_path_and_final_meshes():
     assert refinement_ratio(scene_at('mesh.quality="standard"')) == pytest.approx(2.0)  # 20 x 2 -> 40 x 4
-    assert refinement_ratio(scene_at('mesh.quality="fine"')) == pytest.approx(math.sqrt(8.0))  # 20 x 2 -> 80 x 4
+    assert refinement_ratio(scene_at('mesh.quality="fine"')) == pytest.approx(2.0)  # 40 x 4 -> 80 x 8 (5 mm wide)
     assert refinement_ratio(scene_at('mesh.quality="draft"')) is None  # one mesh
     assert refinement_ratio(scene_at('mesh.quality="custom"', "mesh.order=3", "mesh.elements_length=10",
                                      "mesh.elements_width=2", "mesh.refine=2")) == 2.0

@@ -18,16 +18,16 @@ import pytest
 from conftest import REFERENCES
 from hygromorph.estimate import PROMISES
 from hygromorph.estimate_check import errors_against
-from hygromorph.mesh import coarsest_element, grading_within
+from hygromorph.mesh import coarsest_element, finest_element, grading_within
 from hygromorph.reduced import estimate
 from hygromorph.regression import STEADY_SCENES, scene_at
-from hygromorph.schema import BARREL_QUALITY, ELEMENTS_PER_TURN, MAX_CLAMP_GRADING, QUALITY
+from hygromorph.schema import BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, MAX_CLAMP_GRADING, QUALITY
 
 CONVERGED = pd.read_csv(REFERENCES / "converged.csv")
 PRESETS = pd.read_csv(REFERENCES / "presets.csv")
 DRAFT = pd.read_csv(REFERENCES / "steady_draft.csv").set_index("scene")
 MESH = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading",
-        "path_elements_length", "path_elements_width")
+        "edge_grading", "path_elements_length", "path_elements_width")
 
 
 def converged(scene: str) -> pd.Series:
@@ -44,13 +44,7 @@ def preset_row(scene: str, quality: str) -> pd.Series:
 
 # Where a preset does not keep its promise (docs/performance.md, "make accuracy"), with why; the
 # test below then checks that it still misses, so that the entry goes when a fix lands.
-KNOWN_MISSES: dict[tuple[str, str], str] = {
-    # the width families converge at an observed order of about 1 (fig4b) and 0.6 (fig5b): the
-    # converged k1 and twist lie an extrapolation beyond the finest runs, and fine is as far from
-    # them as standard (fig4b 0.8 %) or 0.4 % (fig5b's k1)
-    ("fig4b", "fine"): "k1 and twist 0.7-0.8 % off a converged estimate that the width direction leaves uncertain",
-    ("fig5b", "fine"): "k1 0.4 % off a converged estimate that the width direction leaves uncertain",
-}
+KNOWN_MISSES: dict[tuple[str, str], str] = {}  # fig4b and fig5b at fine until fine graded its rows towards the edges
 
 
 def preset_errors(scene: str, quality: str) -> dict[str, float]:
@@ -107,6 +101,24 @@ def test_fine_grades_other_clamped_strips_as_far_as_their_turns_allow() -> None:
     assert scene_at("fig3b", "fine")["mesh"]["clamp_grading"] > 10.0  # 1.7 turns: strongly graded
 
 
+def test_fine_keeps_the_elements_at_the_free_edges_within_two_strip_thicknesses() -> None:
+    for scene in STEADY_SCENES:
+        resolved = scene_at(scene, "fine")
+        mesh, g = resolved["mesh"], resolved["geometry"]
+        edge = finest_element(g["width"] / 2, mesh["elements_width"] // 2, mesh["edge_grading"])
+        assert edge <= EDGE_ELEMENT * (g["thickness_top"] + g["thickness_bottom"]) * (1 + 1e-9), scene
+        assert mesh["edge_grading"] in (1.0, EDGE_GRADING), scene
+        assert scene_at(scene, "standard")["mesh"]["edge_grading"] == 1.0
+    # a 5 mm strip of two 100 um layers: 8 across graded 4:1 (the edge element 0.27 mm); a 1 mm
+    # strip's 4 across (0.25 mm) and a barrel's 16 (0.31 mm) are fine as they are
+    assert {k: scene_at("fig4b", "fine")["mesh"][k] for k in ("elements_width", "edge_grading")} == {
+        "elements_width": 8, "edge_grading": EDGE_GRADING}
+    assert scene_at("fig5a", "fine")["mesh"]["edge_grading"] == 1.0
+    assert scene_at("fig3c", "fine")["mesh"]["edge_grading"] == 1.0
+    # a scene's own edge grading stands
+    assert scene_at("fig4b", "fine", ["mesh.edge_grading=2.0"])["mesh"]["edge_grading"] == 2.0
+
+
 def test_each_preset_keeps_its_elements_per_turn_along_the_length() -> None:
     for scene in STEADY_SCENES:
         for quality in PROMISES:
@@ -125,3 +137,4 @@ def test_the_coarsest_element_of_a_graded_row_and_the_grading_that_bounds_it() -
     g = grading_within(1.0, 40, 0.05, 30.0)
     assert coarsest_element(1.0, 40, g) <= 0.05 < coarsest_element(1.0, 40, g + 0.1)
     assert grading_within(1.0, 40, 0.01, 30.0) == 1.0 and grading_within(1.0, 40, 0.9, 30.0) == 30.0
+    assert finest_element(1.0, 3, 4.0) == pytest.approx(1.0 / 7.0)

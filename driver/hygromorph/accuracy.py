@@ -46,7 +46,7 @@ import numpy as np
 import pandas as pd
 
 from .outdir import prepare_output
-from .schema import SceneError
+from .schema import EDGE_GRADING, SceneError
 from .sweep import (FolderLock, save_figure, Outcome, Point, ProgressLine, build_table, plan, read_manifest, run_points, write_csv,
                     write_manifest)
 
@@ -67,8 +67,8 @@ DIAGONAL_MIN_ORDER = 1.5
 # Differences between levels below this fraction of an output's scale are solver noise (the
 # Newton tolerances are ~1e-6 relative): no order is fitted to them.
 NOISE = 1e-7
-MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading", "refine",
-             "path_elements_length", "path_elements_width")
+MESH_KEYS = ("order", "elements_length", "elements_width", "elements_top", "elements_bottom", "clamp_grading",
+             "edge_grading", "refine", "path_elements_length", "path_elements_width")
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,9 @@ class Family:
     # refines the length and the width together (each level halves every in-plane cell): its
     # extrapolation holds the directions' cross terms that the sum of one-direction families misses
     diagonal: bool = False
+    # its levels need not hold the level the other families share: its limit is the same one (the
+    # width refined on rows graded towards the edges tends to what uniform rows tend to)
+    own_base: bool = False
 
     def ratio(self) -> float | None:
         if not self.refined or len(self.levels) < 2:
@@ -102,9 +105,10 @@ def ladder_settings(ladder: tuple["Family", ...]) -> list[str]:
     return list(dict.fromkeys(k for family in ladder for level in family.levels for k in level if "." in k))
 
 
-def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0) -> dict[str, Any]:
+def _mesh(order: int, length: int, width: int, layers: int, grading: float = 1.0, edges: float = 1.0) -> dict[str, Any]:
+    # a row of one element per half-width has no grading: such levels share the uniform ones' runs
     return {"order": order, "elements_length": length, "elements_width": width, "elements_top": layers,
-            "elements_bottom": layers, "clamp_grading": grading, "refine": 1}
+            "elements_bottom": layers, "clamp_grading": grading, "edge_grading": edges if width > 2 else 1.0, "refine": 1}
 
 
 def _preset(name: str) -> dict[str, Any]:
@@ -151,24 +155,28 @@ SMOKE = (
 # 40 x 4 x (1 + 1), P3, graded 10:1 towards the clamp, in one direction, at a fixed grading (so
 # that every element halves from level to level); the load path runs on 20 x 2 with the same
 # grading (the full-load solve on the level's mesh decides the result). About an hour on 2 cores.
-def _graded(length: int, width: int, layers: int = 1, grading: float = 10.0, order: int = 3) -> dict[str, Any]:
-    return {**_mesh(order, length, width, layers, grading), "path_elements_length": 20, "path_elements_width": 2}
+def _graded(length: int, width: int, layers: int = 1, grading: float = 10.0, order: int = 3, edges: float = 1.0) -> dict[str, Any]:
+    return {**_mesh(order, length, width, layers, grading, edges), "path_elements_length": 20, "path_elements_width": 2}
 
 
 CLAMP = (
     Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
     Family("P3-length-graded", tuple(_graded(n, 4) for n in (20, 40, 80, 160)), "elements_length"),
-    Family("P3-width-graded", tuple(_graded(40, n) for n in (2, 4, 8, 16)), "elements_width"),
+    # across the width on rows graded 4:1 towards the free edges, whose interface-edge
+    # singularity held uniform rows to an observed order of about 1 (fig4b, fig5b)
+    Family("P3-width-edges-graded", tuple(_graded(40, n, edges=EDGE_GRADING) for n in (4, 8, 16)), "elements_width",
+           own_base=True),
     Family("P3-grading", tuple(_graded(40, 4, grading=g) for g in (1.0, 3.0, 10.0, 30.0))),
     Family("P3-thickness-graded", tuple(_graded(40, 4, n) for n in (1, 2)), "elements_top"),
-    Family("P3-both-graded", tuple(_graded(20 * k, 2 * k) for k in (1, 2, 4)), "elements_length", diagonal=True),
+    Family("P3-both-graded", tuple(_graded(20 * k, 2 * k, edges=EDGE_GRADING) for k in (1, 2, 4)), "elements_length",
+           diagonal=True),
 )
 # The coils of Figs. 5(a, b) (4-5 turns): the same families on uniform meshes. A graded mesh
 # coarsens the turns near the tip (fig5b graded 10:1 at 40 x 4: 3 elements per turn there, 150
 # Newton iterations against 24, k1 2 % off).
 COIL = tuple(Family(f.name.replace("-graded", ""),
                     tuple({**level, "clamp_grading": 1.0} if "clamp_grading" in level else level for level in f.levels),
-                    f.refined, f.diagonal) for f in CLAMP if f.name != "P3-grading")
+                    f.refined, f.diagonal, f.own_base) for f in CLAMP if f.name != "P3-grading")
 LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "clamp": CLAMP, "coil": COIL, "calibration": CALIBRATION, "presets": PRESETS,
                                           "transient": TRANSIENT, "smoke": SMOKE, "coarse": COARSE}
 
@@ -226,6 +234,12 @@ def _finest(rows: pd.DataFrame) -> pd.Series:
     return rows.sort_values(keys, ascending=[True, False][:len(keys)], kind="stable").iloc[-1]
 
 
+def _meshes(levels: pd.DataFrame) -> dict[str, tuple[Any, ...]]:
+    """Each level's mesh settings but the edge grading, by folder."""
+    keys = [f"mesh.{k}" for k in MESH_KEYS if k != "edge_grading" and f"mesh.{k}" in levels]
+    return {str(row["folder"]): tuple(row[k] for k in keys) for _, row in levels.iterrows()}
+
+
 def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: str, noise: float) -> float:
     """f_converged of the module doc from the converged rows of one element order (NaN without a
     shared level of at least one family of three)."""
@@ -251,15 +265,22 @@ def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: s
         # only in the asymptotic range: fig4a's tip converges at an observed order of 0.9 from 20 x 2
         if math.isfinite(extrapolated) and (math.isnan(order) or order >= DIAGONAL_MIN_ORDER):
             return extrapolated
-    families = [(ratio, levels) for (ratio, levels), family in zip(families, complete) if not family.diagonal]
-    if len(families) == 1:
+    own = [(ratio, levels) for (ratio, levels), family in zip(families, complete) if family.own_base]
+    families = [(ratio, levels) for (ratio, levels), family in zip(families, complete) if not (family.diagonal or family.own_base)]
+    if not families:
+        return limit(*own[0]) if len(own) == 1 else math.nan
+    if len(families) == 1 and not own:
         return limit(*families[0])
-    shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
+    if len(families) > 1:
+        shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
+    else:  # the one family's level that an own-base family's level is but for its edge grading
+        shared = {folder for folder, mesh in _meshes(families[0][1]).items()
+                  if any(mesh == other for _, levels in own for other in _meshes(levels).values())}
     if len(shared) != 1:
         return math.nan
     (base_folder,) = shared
     base = float(families[0][1].set_index("folder").loc[base_folder, output])
-    return base + sum(limit(ratio, levels) - base for ratio, levels in families)
+    return base + sum(limit(ratio, levels) - base for ratio, levels in (*families, *own))
 
 
 def reference(table: pd.DataFrame, ladder: tuple[Family, ...]) -> tuple[pd.Series, dict[str, float], dict[str, float]] | None:
@@ -305,14 +326,28 @@ def accuracy_table(table: pd.DataFrame, ladder: tuple[Family, ...]) -> pd.DataFr
             if math.isfinite(extrapolated):
                 acc.loc[index & converged, "err_richardson_" + output] = (
                     (acc.loc[index & converged, output] - extrapolated).abs() / scales[output])
+    acc["err_finest"] = acc[["err_finest_" + o for o in OUTPUTS]].max(axis=1, skipna=True)
+    errors = acc[["err_richardson_" + o for o in OUTPUTS]]
+    acc["err_richardson"] = errors.max(axis=1, skipna=True).where(errors.notna().any(axis=1))
+    return converged_errors(acc, limits, scales)
+
+
+def converged_errors(acc: pd.DataFrame, limits: dict[str, float], scales: dict[str, float]) -> pd.DataFrame:
+    """err_converged_<output> and err_converged of the converged rows of `acc` against `limits`
+    (NaN where an output has none), relative to `scales`."""
+    converged = acc["converged"].astype(bool)
     for output, limit in limits.items():
         if math.isfinite(limit):
             acc.loc[converged, "err_converged_" + output] = (acc.loc[converged, output] - limit).abs() / scales[output]
-    acc["err_finest"] = acc[["err_finest_" + o for o in OUTPUTS]].max(axis=1, skipna=True)
-    for kind in ("richardson", "converged"):
-        errors = acc[[f"err_{kind}_" + o for o in OUTPUTS]]
-        acc[f"err_{kind}"] = errors.max(axis=1, skipna=True).where(errors.notna().any(axis=1))
+    errors = acc[["err_converged_" + o for o in OUTPUTS]]
+    acc["err_converged"] = errors.max(axis=1, skipna=True).where(errors.notna().any(axis=1))
     return acc
+
+
+def study_scales(acc: pd.DataFrame) -> dict[str, float]:
+    """The outputs' scales (module doc) from a study's reference run."""
+    finest = acc[acc["reference"].astype(bool)].iloc[0]
+    return {o: _scale(finest, o) or 1.0 for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
 
 
 def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str, ladder_name: str) -> pd.DataFrame:
@@ -333,7 +368,8 @@ def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str,
 
 
 ACCURACY_COLUMNS = ("family", "level", "mesh.quality", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
-                    "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
+                    "mesh.elements_bottom", "mesh.clamp_grading", "mesh.edge_grading", "mesh.path_elements_length",
+                    "mesh.path_elements_width",
                     "dofs", "newton_iterations", "load_steps", "turns", "wall_s", "cpu_s",
                     "peak_rss_bytes", "converged", "reference", "err_finest", "err_richardson", "err_converged")
 

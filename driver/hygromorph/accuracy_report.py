@@ -3,8 +3,10 @@
 Reads the accuracy studies in DIR/<scene>/ (accuracy.csv, converged.csv; `make accuracy`) and
 writes one table: per scene and preset, the errors of the tip, k1, twist and (where a helix) the
 pitch against the scene's converged estimate, with wall time, dofs and peak memory, and whether
-the preset keeps its promise (estimate.PROMISES). A second table gives the observed orders of
-the refinement families. Markdown on stdout (docs/performance.md, "make accuracy"); with --csv,
+the preset keeps its promise (estimate.PROMISES). A quasi-static transient study whose end state
+is a steady scene's (--ends-at fig6=fig4b: Fig. 6's ramp ends at Fig. 4(b)) is measured against
+that scene's converged values. A second table gives the observed orders of the refinement
+families. Markdown on stdout (docs/performance.md, "make accuracy"); with --csv,
 the first table as CSV too.
 """
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .accuracy import HELIX_TURNS
+from .accuracy import HELIX_TURNS, converged_errors, study_scales
 from .estimate import PROMISES
 from .outdir import user_path
 
@@ -30,12 +32,14 @@ PROMISED = ("tip", "k1", "twist")
 HELIX_TWIST = 0.05  # |tau| / |k1| from which a strip of a turn or more is a helix (fig5a: 0.09)
 
 
-def _mesh_label(row: pd.Series) -> str:
+def _mesh_label(row: pd.Series, path_mesh: bool = True) -> str:
     grading = float(row.get("mesh.clamp_grading", 1.0))
-    path = int(row.get("mesh.path_elements_length", 0) or 0)
+    edges = float(row.get("mesh.edge_grading", 1.0))
+    path = int(row.get("mesh.path_elements_length", 0) or 0) if path_mesh else 0
     return (f"P{int(row['mesh.order'])} {int(row['mesh.elements_length'])} x {int(row['mesh.elements_width'])} x "
             f"({int(row['mesh.elements_top'])} + {int(row['mesh.elements_bottom'])})"
             + (f", graded {grading:g}" if grading != 1.0 else "")
+            + (f", edges {edges:g}" if edges != 1.0 else "")
             + (f", path {path} x {int(row['mesh.path_elements_width'])}" if path else ""))
 
 
@@ -45,15 +49,17 @@ def read_study(study: Path) -> tuple[pd.DataFrame, str]:
     return pd.read_csv(study / "accuracy.csv"), manifest.get("scene") or study.name
 
 
-def preset_rows(acc: pd.DataFrame, scene: str) -> list[dict]:
-    """The rows of one study's presets: errors against its converged estimate (NaN where it has none)."""
+def preset_rows(acc: pd.DataFrame, scene: str, path_mesh: bool = True) -> list[dict]:
+    """The rows of one study's presets: errors against its converged estimate (NaN where it has none);
+    without `path_mesh` (a transient scene, solved on its own mesh throughout) the mesh's label
+    leaves out the load path's mesh."""
     finest = acc[acc["reference"].astype(bool)]
     # a helix: a turn or more, with a twist (a roll's pitch is ~0, and its relative error says nothing)
     helix = (len(finest) > 0 and float(finest["turns"].fillna(0.0).iloc[0]) >= HELIX_TURNS
              and abs(float(finest["twist_per_m"].iloc[0])) >= HELIX_TWIST * abs(float(finest["curvature_k1_per_m"].iloc[0])))
     rows = []
     for _, r in acc[acc["family"] == "presets"].sort_values("level").iterrows():
-        row = {"scene": scene, "preset": PRESETS[int(r["level"])], "mesh": _mesh_label(r)}
+        row = {"scene": scene, "preset": PRESETS[int(r["level"])], "mesh": _mesh_label(r, path_mesh)}
         for name, columns in ERRORS:
             values = [float(r[c]) for c in columns if c in r and pd.notna(r[c])]
             row[name] = max(values) if values and (name != "pitch" or helix) else math.nan
@@ -108,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hygromorph.accuracy_report", description=__doc__.splitlines()[0])
     parser.add_argument("studies", nargs="+", type=user_path, help="folders of `hygromorph accuracy` runs")
     parser.add_argument("--csv", type=user_path, default=None, help="also write the presets' table here")
+    parser.add_argument("--ends-at", action="append", default=[], metavar="STUDY=SCENE",
+                        help="measure STUDY's presets against SCENE's converged values (a quasi-static ramp that ends "
+                             "at SCENE's steady state)")
     args = parser.parse_args(argv)
     studies = [Path(s) for s in args.studies]
     missing = [s for s in studies if not (s / "accuracy.csv").exists()]
@@ -116,7 +125,19 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     read = [read_study(s) for s in studies]
-    presets = pd.DataFrame([row for acc, scene in read for row in preset_rows(acc, scene)])
+    ends_at = dict(item.split("=", 1) for item in args.ends_at)
+    converged = {scene: study / "converged.csv" for study, (_, scene) in zip(studies, read)}
+    for i, (acc, scene) in enumerate(read):
+        if scene in ends_at:
+            twin = ends_at[scene]
+            if twin not in converged:
+                print(f"accuracy_report: --ends-at {scene}={twin}: no study of {twin} among the folders given",
+                      file=sys.stderr)
+                return 1
+            limits = pd.read_csv(converged[twin]).set_index("output")["value"].to_dict()
+            read[i] = (converged_errors(acc, limits, study_scales(acc)), f"{scene} (ends at {twin})")
+    transient = {f"{scene} (ends at {twin})" for scene, twin in ends_at.items()}
+    presets = pd.DataFrame([row for acc, scene in read for row in preset_rows(acc, scene, scene not in transient)])
     orders = pd.DataFrame([row for acc, scene in read for row in order_rows(acc, scene)])
     if args.csv:
         presets.to_csv(args.csv, index=False)

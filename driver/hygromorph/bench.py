@@ -95,8 +95,9 @@ class Level:
 # Newton iterations on 459k P2 dofs (500 x 8 x (2 + 2): elements of 0.1 x 0.125 x 0.05 mm on the
 # 1 mm wide strip) rather than a load path.
 GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1.0")
-# The standard preset of every paper scene: its load path on draft's mesh, one full-load solve on
-# its own (Newton iterations on each reported separately).
+# Standard's uniform mesh on every paper scene (the preset itself grades the barrels fig3c and
+# fig4a since 23 Dec): its load path on draft's mesh, one full-load solve on its own (Newton
+# iterations on each reported separately).
 NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
                for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # The same levels started on the load path from the flat strip (solver.start = "path", the
@@ -104,10 +105,10 @@ NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
 # predictor saves, scene by scene (`make bench LADDER=start`).
 NESTED_PATH = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), overrides=('solver.start="path"',), tag="standard path")
                     for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
-# The fine preset of the same scenes (twice standard's elements along the length, the same path):
-# whether the full-load iterations on the final mesh grow with it. Not in the paper ladder (about
-# an hour on this machine).
-FINE = tuple(Level(scene, 3, 80, 4, 1, path=(20, 2), tag="fine")
+# The fine preset of the same scenes, as it resolves today (scene-aware; its load path on
+# standard's mesh): whether the full-load iterations on the final mesh grow with it. Not in the
+# paper ladder (about an hour on this machine).
+FINE = tuple(Level(scene, quality="fine", tag="fine")
              for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # Modified Newton (solver.chord = 1: keep the factorisation while the residual falls fast) beside
 # the same levels with a new tangent every iteration.

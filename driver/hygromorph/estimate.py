@@ -1,22 +1,22 @@
 """The discretisation error a run states about itself: summary.json's `error_estimate`.
 
-A nested steady run (the standard and fine presets: the load path on a coarser mesh, then one
-full-load Newton solve on the scene's mesh) ends with two converged full-load solutions: Q_path
-on the path's mesh and Q on the final one. If the error of a mesh of cell size h is C h^p,
+A nested steady run (the standard and fine presets: the load path on a coarser mesh, draft's
+for standard and standard's for fine, then one full-load Newton solve on the scene's mesh) ends
+with two converged full-load solutions: Q_path on the path's mesh and Q on the final one. If the error of a mesh of cell size h is C h^p,
 Richardson's extrapolation gives the error of the final value,
 
     e = Q - Q_exact ~ (Q_path - Q) / (r^p - 1),
 
 r the ratio of the cell sizes and p the order of the output (ORDERS). Both meshes have one
 element through each layer, so the cell size is the in-plane one, h = (L W / cells)^(1/2), and r
-is the square root of the ratio of the in-plane cell counts: 2 for standard (20 x 2 -> 40 x 4),
-8^(1/2) for fine (20 x 2 -> 80 x 4); a split mesh (mesh.refine) has r = refine.
+is the square root of the ratio of the in-plane cell counts: 2 for standard (20 x 2 -> 40 x 4)
+and for fine on the 5 mm strips (40 x 4 -> 80 x 8); a split mesh (mesh.refine) has r = refine.
 
-The orders are effective orders of that pair of meshes, which differ in two directions at once:
-measured against the converged values of fig3b, fig5a and fig6 (tests/references/converged.csv)
-at standard and fine, the smallest over those scenes and presets, rounded down to a tenth, so
-that none of those measured estimates is below its true error (`python -m hygromorph.estimate_check`;
-docs/verification.md, "The error estimate of a run").
+The orders are effective orders of that pair of meshes, which differ in two directions at once.
+They were chosen on the uniform presets of fig3b, fig5a and fig6, the smallest over those
+scenes and presets rounded down to a tenth, and are checked against the converged values of the
+eight steady scenes (tests/references/converged.csv) by `python -m hygromorph.estimate_check`
+(docs/verification.md, "The error estimate of a run").
 
 The relative errors are those the presets promise (PROMISES) and `make accuracy` measures: the
 largest component of the tip's error over |u_tip|, and the errors of k1 and of the twist over

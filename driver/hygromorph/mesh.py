@@ -3,7 +3,9 @@
 B = [0, L] x [-W/2, W/2] x [-h_bottom, h_top]. The in-plane rectangle is meshed as a
 transfinite surface with alternating diagonals (no preferred shear direction), then extruded
 through each layer, so every point of the lines y = 0 and y = +-W/2 on z = 0 at a node column is
-a mesh node, the tip point (L, 0, 0) included when the number of elements across is even.
+a mesh node, the tip point (L, 0, 0) included (the number of elements across is even). Element
+lengths may grow geometrically away from the clamp (clamp_grading) and element widths away from
+both free edges towards y = 0 (edge_grading).
 Physical volumes: 1 top (active) layer, 2 bottom layer. Physical surfaces: 1 clamp face x = 0,
 2 other free faces, 3 tip face x = L (every boundary face is tagged, or gmshload3 drops it).
 """
@@ -30,6 +32,7 @@ class BoxMesh:
     elements_top: int
     elements_bottom: int
     clamp_grading: float = 1.0  # ratio of the last to the first element length along x (>= 1)
+    edge_grading: float = 1.0  # ratio of the middle to the edge element width across y (>= 1)
 
 
 def coarsest_element(length: float, elements: int, grading: float) -> float:
@@ -38,6 +41,11 @@ def coarsest_element(length: float, elements: int, grading: float) -> float:
         return length / elements
     ratio = grading ** (1.0 / (elements - 1))
     return grading * length * (ratio - 1.0) / (ratio ** elements - 1.0)
+
+
+def finest_element(length: float, elements: int, grading: float) -> float:
+    """The first (smallest) element length of `elements` graded geometrically by `grading`."""
+    return coarsest_element(length, elements, grading) / grading
 
 
 def grading_within(length: float, elements: int, largest: float, most: float) -> float:
@@ -77,19 +85,22 @@ def write_box_mesh(spec: BoxMesh, path: Path) -> Path:
         geo = gmsh.model.geo
         corners = [geo.addPoint(0, -W / 2, 0), geo.addPoint(L, -W / 2, 0),
                    geo.addPoint(L, W / 2, 0), geo.addPoint(0, W / 2, 0)]
+        # the clamp and tip edges are split at y = 0, so that the mid-line stays a line of nodes
+        # when the widths grade towards both free edges
+        middles = [geo.addPoint(L, 0, 0), geo.addPoint(0, 0, 0)]
         bottom_edge = geo.addLine(corners[0], corners[1])
-        tip_edge = geo.addLine(corners[1], corners[2])
+        tip_edges = [geo.addLine(corners[1], middles[0]), geo.addLine(middles[0], corners[2])]
         top_edge = geo.addLine(corners[2], corners[3])
-        clamp_edge = geo.addLine(corners[3], corners[0])
-        loop = geo.addCurveLoop([bottom_edge, tip_edge, top_edge, clamp_edge])
-        plane = geo.addPlaneSurface([loop])
-        # grading: element lengths grow geometrically away from the clamp
-        n_x = spec.elements_length
-        ratio = spec.clamp_grading ** (1.0 / max(n_x - 1, 1))
-        geo.mesh.setTransfiniteCurve(bottom_edge, n_x + 1, "Progression", ratio)
-        geo.mesh.setTransfiniteCurve(top_edge, n_x + 1, "Progression", 1.0 / ratio)
-        geo.mesh.setTransfiniteCurve(tip_edge, spec.elements_width + 1)
-        geo.mesh.setTransfiniteCurve(clamp_edge, spec.elements_width + 1)
+        clamp_edges = [geo.addLine(corners[3], middles[1]), geo.addLine(middles[1], corners[0])]
+        plane = geo.addPlaneSurface([geo.addCurveLoop([bottom_edge, *tip_edges, top_edge, *clamp_edges])])
+        n_x, n_y = spec.elements_length, spec.elements_width // 2
+        along = spec.clamp_grading ** (1.0 / max(n_x - 1, 1))  # element lengths grow away from the clamp
+        across = spec.edge_grading ** (1.0 / max(n_y - 1, 1))  # element widths grow away from each edge
+        geo.mesh.setTransfiniteCurve(bottom_edge, n_x + 1, "Progression", along)
+        geo.mesh.setTransfiniteCurve(top_edge, n_x + 1, "Progression", 1.0 / along)
+        for towards_middle, towards_edge in (tip_edges, clamp_edges):
+            geo.mesh.setTransfiniteCurve(towards_middle, n_y + 1, "Progression", across)
+            geo.mesh.setTransfiniteCurve(towards_edge, n_y + 1, "Progression", 1.0 / across)
         geo.mesh.setTransfiniteSurface(plane, "Alternate", corners)
         top = geo.extrude([(2, plane)], 0, 0, ht, numElements=[spec.elements_top])
         bottom = geo.extrude([(2, plane)], 0, 0, -hb, numElements=[spec.elements_bottom])

@@ -33,19 +33,23 @@ QUALITY = "draft"
 
 # presets.csv: per scene and preset, the mesh it resolved to and its outputs in the accuracy study
 PRESET_COLUMNS = ("mesh.quality", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
-                  "mesh.elements_bottom", "mesh.clamp_grading", "mesh.path_elements_length", "mesh.path_elements_width",
-                  "tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
+                  "mesh.elements_bottom", "mesh.clamp_grading", "mesh.edge_grading", "mesh.path_elements_length",
+                  "mesh.path_elements_width", "tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
                   "width_curvature_per_m", "helix_pitch_m", "turns", "dofs", "newton_iterations", "wall_s", "converged")
 
 
 def collect_converged(root: Path, out: Path) -> int:
-    """Concatenates root/*/converged.csv (one accuracy study each) into out/converged.csv, and the
-    studies' preset levels into out/presets.csv (what tests/test_presets.py holds to the promises)."""
+    """Concatenates root/*/converged.csv (one accuracy study each, of those with a converged
+    estimate) into out/converged.csv, and the studies' preset levels into out/presets.csv (what
+    tests/test_presets.py holds to the promises)."""
     parts = sorted(root.glob("*/converged.csv"))
     if not parts:
         print(f"references: no {root}/*/converged.csv; run `make accuracy` first", file=sys.stderr)
         return 1
     table = pd.concat([pd.read_csv(p).assign(study=p.parent.name) for p in parts], ignore_index=True)
+    # a study without a refining family (the presets of a transient scene) has no converged values
+    estimated = table.groupby("study")["method"].transform(lambda m: (m == "converged estimate").any())
+    table = table[estimated]
     write_csv(table.sort_values(["study", "output"], kind="stable"), out / "converged.csv")
     presets = []
     for p in parts:

@@ -80,10 +80,10 @@ def base_mesh(scene: dict[str, Any], along: int | None = None, across: int | Non
     its nodes along x are nodes of the scene's mesh: the path's solution then starts the final solve
     without the kinks of an interpolation across element boundaries)."""
     g, m = scene["geometry"], scene["mesh"]
-    n = along or m["elements_length"]
-    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], n,
-                   across or m["elements_width"], m["elements_top"], m["elements_bottom"],
-                   nested_grading(m["clamp_grading"], m["elements_length"], n))
+    n, k = along or m["elements_length"], across or m["elements_width"]
+    return BoxMesh(g["length"], g["width"], g["thickness_top"], g["thickness_bottom"], n, k,
+                   m["elements_top"], m["elements_bottom"], nested_grading(m["clamp_grading"], m["elements_length"], n),
+                   nested_grading(m["edge_grading"], m["elements_width"] // 2, k // 2))
 
 
 def mesh_arguments(scene: dict[str, Any], mode: str, raw: Path) -> list[str]:

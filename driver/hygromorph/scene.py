@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO,
+from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO,
                      MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError, layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
@@ -203,17 +203,18 @@ def _apply_quality(scene: dict[str, Any], raw: dict[str, Any]) -> None:
         if explicit:
             raise SceneError(f"mesh.{explicit[0]}", f"explicit sizes need mesh.quality = 'custom' (it is '{mesh['quality']}')")
         mesh.update(QUALITY[mesh["quality"]])
-        mesh.update(_scene_aware(scene, "clamp_grading" in raw.get("mesh", {})))
+        mesh.update(_scene_aware(scene, "clamp_grading" in raw.get("mesh", {}), "edge_grading" in raw.get("mesh", {})))
         # the preset's load path on a coarser mesh is a saving, not a requirement: a scene whose
         # layers are too thin for that mesh follows the path on its own mesh
         if path_mesh_differs(mesh) and _worst_aspect(scene["geometry"], mesh, *path_mesh_counts(mesh))[0] > MAX_ASPECT_RATIO:
             mesh.update(path_elements_length=0, path_elements_width=0)
 
 
-def _scene_aware(scene: dict[str, Any], own_grading: bool) -> dict[str, Any]:
+def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = False) -> dict[str, Any]:
     """The scene-aware part of a preset, from the reduced model's shape: elements along the length
     for its turns (ELEMENTS_PER_TURN); on a clamped strip without a grading of its own, a barrel's
-    mesh (BARREL_QUALITY), or at fine the grading its turns allow."""
+    mesh (BARREL_QUALITY), or at fine the grading its turns allow and, without an edge grading of
+    its own, the rows across the width that the free edges need (EDGE_ELEMENT)."""
     from .mesh import grading_within
     from .reduced import clamp_driven_barrel, estimate
     from .swelling import SwellingError
@@ -225,14 +226,36 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool) -> dict[str, Any]:
     turns = shape["turns"] or 0.0
     along = max(mesh["elements_length"], math.ceil(ELEMENTS_PER_TURN[quality] * turns))
     changes: dict[str, Any] = {"elements_length": along}
-    if scene["boundary"]["support"] != "clamp" or own_grading:
-        return changes
-    if clamp_driven_barrel(shape):
-        return {**changes, **BARREL_QUALITY[quality]}
+    if scene["boundary"]["support"] == "clamp" and not own_grading:
+        if clamp_driven_barrel(shape):
+            changes.update(BARREL_QUALITY[quality])
+        elif quality == "fine":
+            per_turn = length / turns if turns else math.inf
+            changes["clamp_grading"] = grading_within(length, along, per_turn / ELEMENTS_PER_TURN["fine"], MAX_CLAMP_GRADING)
+    if quality == "fine" and not own_edges:
+        changes.update(_edge_rows(scene["geometry"], changes.get("elements_width", mesh["elements_width"])))
     if quality == "fine":
-        per_turn = length / turns if turns else math.inf
-        changes["clamp_grading"] = grading_within(length, along, per_turn / ELEMENTS_PER_TURN["fine"], MAX_CLAMP_GRADING)
+        # the load path on standard's mesh, whose solution is then the second one of the error
+        # estimate: fig4b's estimate from 20 x 2 was 60 times its true error, from 40 x 4 8 times
+        standard = copy.deepcopy(scene)
+        standard["mesh"].update(QUALITY["standard"], quality="standard")
+        standard["mesh"].update(_scene_aware(standard, own_grading, own_edges))
+        changes.update(path_elements_length=standard["mesh"]["elements_length"],
+                       path_elements_width=standard["mesh"]["elements_width"])
     return changes
+
+
+def _edge_rows(g: dict[str, Any], across: int) -> dict[str, Any]:
+    """Elements across the width and their grading towards the free edges that keep the edge
+    elements at most EDGE_ELEMENT strip thicknesses wide (schema.py): the preset's row if it does
+    already, else graded EDGE_GRADING:1, doubled until it does."""
+    from .mesh import finest_element
+    largest = EDGE_ELEMENT * (g["thickness_top"] + g["thickness_bottom"])
+    if g["width"] / across <= largest:
+        return {}
+    while finest_element(g["width"] / 2, across // 2, EDGE_GRADING) > largest:
+        across *= 2
+    return {"elements_width": across, "edge_grading": EDGE_GRADING}
 
 
 def _check_consistency(scene: dict[str, Any]) -> None:

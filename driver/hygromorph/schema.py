@@ -116,6 +116,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "elements_bottom": Key(int, 1, "", "elements through the bottom layer (quality = custom)", low=1, high=100),
         "clamp_grading": Key(float, 1.0, "", "last-to-first element length ratio along x (1 = uniform); unless set, the "
                               "presets choose it on clamped strips (docs/numerics.md, Quality presets)", low=1.0, high=100.0),
+        "edge_grading": Key(float, 1.0, "", "middle-to-edge element width ratio across y, graded towards both free "
+                             "edges (1 = uniform); unless set, the fine preset chooses it (docs/numerics.md, Quality "
+                             "presets)", low=1.0, high=100.0),
         "order": Key(int, 2, "", "polynomial order of the displacement (1 locks in bending; 2 or 3) (quality = custom)",
                      choices=(1, 2, 3)),
         "refine": Key(int, 1, "", "the final mesh splits each element of the base mesh refine^3 times; the load path "
@@ -230,15 +233,16 @@ HUMIDITY_KEYS: dict[tuple[str, str], tuple[Key, str]] = {
 
 # Quality presets: the mesh (elements along the length, across the width, through each layer),
 # the element order, the refinement of the final mesh and the mesh of the load path (steady
-# scenes: standard and fine follow it on draft's mesh, then solve once at full load). Chosen for
-# the paper's 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
+# scenes: standard follows it on draft's mesh and fine on standard's, then each solves once at
+# full load: the two solutions give the run's error estimate). Chosen for the paper's
+# 50 mm x 5 mm x 2 x 100 um strips; see docs/performance.md's accuracy table.
 QUALITY_KEYS = ("elements_length", "elements_width", "elements_top", "elements_bottom", "order", "refine",
                 "path_elements_length", "path_elements_width")
 _LAYERS = {"elements_top": 1, "elements_bottom": 1, "order": 3, "refine": 1}
 QUALITY: dict[str, dict[str, int]] = {
     "draft": {"elements_length": 20, "elements_width": 2, **_LAYERS, "path_elements_length": 0, "path_elements_width": 0},
     "standard": {"elements_length": 40, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
-    "fine": {"elements_length": 80, "elements_width": 4, **_LAYERS, "path_elements_length": 20, "path_elements_width": 2},
+    "fine": {"elements_length": 80, "elements_width": 4, **_LAYERS, "path_elements_length": 40, "path_elements_width": 4},
 }
 # The presets on a clamp-driven barrel (reduced.clamp_driven_barrel: fig3c, fig4a), whose bend
 # along the strip is all in the clamp's boundary layer, about sqrt(R H) = 0.8 mm long, and at the
@@ -259,12 +263,21 @@ ELEMENTS_PER_TURN: dict[str, int] = {"draft": 5, "standard": 8, "fine": 16}
 # ELEMENTS_PER_TURN["fine"] elements per turn, and at most MAX_CLAMP_GRADING (fig5b's coil of 5
 # turns stays uniform; fig3b's 1.7 turns grade 17:1).
 MAX_CLAMP_GRADING = 30.0
+# The fine preset across the width: where the bilayer's interface meets a free edge, its stresses
+# are singular (the free-edge effect of laminates), in a layer about one strip thickness wide.
+# Fine keeps the elements at the edges at most EDGE_ELEMENT strip thicknesses wide, its elements
+# graded EDGE_GRADING:1 towards both edges where a uniform row is too coarse, with more elements
+# across where that is not enough (fig4b: 80 x 4 uniform, 6 thicknesses at the edge, is 0.7 %
+# off in the twist; 40 x 8 graded 4:1 is within 0.1 % of 40 x 16 graded).
+EDGE_ELEMENT = 2.0
+EDGE_GRADING = 4.0
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.
 # (solver.final_max_iterations left this list on 16 Dec, when its default changed from 0 to 30;
 # solver.start and solver.time_scheme on 18 Dec, when their defaults became "reduced" and "bdf2".)
 HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length"), ("mesh", "path_elements_width"),
+                                                  ("mesh", "edge_grading"),
                                                   ("solver", "mu_stabilisation"), ("contact", "self"),
                                                   ("contact", "penalty"), ("contact", "exclusion"),
                                                   ("contact", "formulation"), ("contact", "offset"),

@@ -119,6 +119,14 @@ def test_fine_keeps_the_elements_at_the_free_edges_within_two_strip_thicknesses(
     assert scene_at("fig4b", "fine", ["mesh.edge_grading=2.0"])["mesh"]["edge_grading"] == 2.0
 
 
+def test_fine_follows_its_load_path_on_standards_mesh() -> None:
+    # the path's solution is the error estimate's second one: standard's is in the asymptotic range
+    for scene in STEADY_SCENES:
+        fine, standard = scene_at(scene, "fine")["mesh"], scene_at(scene, "standard")["mesh"]
+        assert (fine["path_elements_length"], fine["path_elements_width"]) == (
+            standard["elements_length"], standard["elements_width"]), scene
+
+
 def test_each_preset_keeps_its_elements_per_turn_along_the_length() -> None:
     for scene in STEADY_SCENES:
         for quality in PROMISES:

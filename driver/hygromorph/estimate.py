@@ -2,8 +2,9 @@
 
 A nested steady run (the standard and fine presets: the load path on a coarser mesh, draft's
 for standard and standard's for fine, then one full-load Newton solve on the scene's mesh) ends
-with two converged full-load solutions: Q_path on the path's mesh and Q on the final one. If the error of a mesh of cell size h is C h^p,
-Richardson's extrapolation gives the error of the final value,
+with two converged full-load solutions: Q_path on the path's mesh and Q on the final one. If
+the error of a mesh of cell size h is C h^p, Richardson's extrapolation gives the error of the
+final value,
 
     e = Q - Q_exact ~ (Q_path - Q) / (r^p - 1),
 

@@ -34,8 +34,9 @@ QUALITY = "draft"
 # presets.csv: per scene and preset, the mesh it resolved to and its outputs in the accuracy study
 PRESET_COLUMNS = ("mesh.quality", "mesh.order", "mesh.elements_length", "mesh.elements_width", "mesh.elements_top",
                   "mesh.elements_bottom", "mesh.clamp_grading", "mesh.edge_grading", "mesh.path_elements_length",
-                  "mesh.path_elements_width", "tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m", "curvature_k2_per_m", "twist_per_m",
-                  "width_curvature_per_m", "helix_pitch_m", "turns", "dofs", "newton_iterations", "wall_s", "converged")
+                  "mesh.path_elements_width", "tip_ux_m", "tip_uy_m", "tip_uz_m", "curvature_k1_per_m",
+                  "curvature_k2_per_m", "twist_per_m", "width_curvature_per_m", "helix_pitch_m", "turns", "dofs",
+                  "newton_iterations", "wall_s", "converged")
 
 
 def collect_converged(root: Path, out: Path) -> int:

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS, LAYER_DEFAULTS, MAX_ASPECT_RATIO,
-                     MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError, layer_defaults, layer_keys)
+from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS,
+                     LAYER_DEFAULTS, MAX_ASPECT_RATIO, MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError,
+                     layer_defaults, layer_keys)
 
 META_KEYS = {"name", "description"}
 

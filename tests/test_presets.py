@@ -21,7 +21,8 @@ from hygromorph.estimate_check import errors_against
 from hygromorph.mesh import coarsest_element, finest_element, grading_within
 from hygromorph.reduced import estimate
 from hygromorph.regression import STEADY_SCENES, scene_at
-from hygromorph.schema import BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, MAX_CLAMP_GRADING, QUALITY
+from hygromorph.schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, EDGE_MOST_ACROSS, ELEMENTS_PER_TURN,
+                               MAX_CLAMP_GRADING, QUALITY)
 
 CONVERGED = pd.read_csv(REFERENCES / "converged.csv")
 PRESETS = pd.read_csv(REFERENCES / "presets.csv")
@@ -117,6 +118,9 @@ def test_fine_keeps_the_elements_at_the_free_edges_within_two_strip_thicknesses(
     assert scene_at("fig3c", "fine")["mesh"]["edge_grading"] == 1.0
     # a scene's own edge grading stands
     assert scene_at("fig4b", "fine", ["mesh.edge_grading=2.0"])["mesh"]["edge_grading"] == 2.0
+    # a strip 250 times wider than thick stops at EDGE_MOST_ACROSS (its edge elements 0.7 mm)
+    wide = scene_at("fig4b", "fine", ["geometry.width=0.05"])["mesh"]
+    assert (wide["elements_width"], wide["edge_grading"]) == (EDGE_MOST_ACROSS, EDGE_GRADING)
 
 
 def test_fine_follows_its_load_path_on_standards_mesh() -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS,
+from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, EDGE_MOST_ACROSS, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS,
                      LAYER_DEFAULTS, MAX_ASPECT_RATIO, MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError,
                      layer_defaults, layer_keys)
 
@@ -249,12 +249,12 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
 def _edge_rows(g: dict[str, Any], across: int) -> dict[str, Any]:
     """Elements across the width and their grading towards the free edges that keep the edge
     elements at most EDGE_ELEMENT strip thicknesses wide (schema.py): the preset's row if it does
-    already, else graded EDGE_GRADING:1, doubled until it does."""
+    already, else graded EDGE_GRADING:1, doubled until it does (at most EDGE_MOST_ACROSS)."""
     from .mesh import finest_element
     largest = EDGE_ELEMENT * (g["thickness_top"] + g["thickness_bottom"])
     if g["width"] / across <= largest:
         return {}
-    while finest_element(g["width"] / 2, across // 2, EDGE_GRADING) > largest:
+    while finest_element(g["width"] / 2, across // 2, EDGE_GRADING) > largest and 2 * across <= EDGE_MOST_ACROSS:
         across *= 2
     return {"elements_width": across, "edge_grading": EDGE_GRADING}
 

@@ -271,6 +271,9 @@ MAX_CLAMP_GRADING = 30.0
 # off in the twist; 40 x 8 graded 4:1 is within 0.1 % of 40 x 16 graded).
 EDGE_ELEMENT = 2.0
 EDGE_GRADING = 4.0
+# At most this many elements across: graded 4:1, their edge elements are W / 70, so a strip more
+# than 140 times wider than thick keeps edge elements wider than EDGE_ELEMENT thicknesses.
+EDGE_MOST_ACROSS = 32
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.

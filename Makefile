@@ -57,7 +57,8 @@ figures: setup
 # towards the clamp, across the width on rows graded towards the free edges, and the grading
 # itself) on Figs. 3 and 4, the same on uniform rows along the length (`coil`) on the coils of
 # Fig. 5, the presets on Figs. 6 and 7 (quasi-static; measured against Figs. 4(b) and 5(a), the
-# steady states their ramps end at);
+# steady states their ramps end at), and a coupled transient on a short strip (`coupled`:
+# slow-wetting on 10 mm x 2 mm at t = 5 s, refined in time, length and width);
 # then their converged values and preset runs into tests/references/converged.csv and
 # presets.csv (review the diff before committing them; tests/test_presets.py holds the presets to
 # their promises), and the table of docs/performance.md on stdout. A benchmark, not a test: about
@@ -69,6 +70,8 @@ accuracy: setup
 	for s in $(ACCURACY_CLAMP); do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder clamp || exit 1; done
 	for s in $(ACCURACY_COIL); do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder coil || exit 1; done
 	for s in fig6 fig7; do $(HYGROMORPH) accuracy cases/$$s.toml --out results/accuracy/$$s --ladder presets || exit 1; done
+	$(HYGROMORPH) accuracy cases/slow-wetting.toml --out results/accuracy/slow-wetting-short --ladder coupled \
+		--set geometry.length=0.01 --set geometry.width=0.002 --set load.end_time=5.0
 	$(VENV)/bin/python -m hygromorph.references --converged-from results/accuracy
 	$(VENV)/bin/python -m hygromorph.accuracy_report results/accuracy/*/ --ends-at fig6=fig4b --ends-at fig7=fig5a
 

@@ -177,3 +177,19 @@ def test_a_family_on_edge_graded_rows_adds_its_limit_without_holding_the_shared_
     # no level of the x family is the graded family's but for its grading: no estimate
     shifted = [{**r, "mesh.elements_width": 6} if r["family"] == "x" else r for r in rows]
     assert math.isnan(converged_estimate(pd.DataFrame(shifted), ladder, "out", 0.0))
+
+
+def test_the_coupled_ladders_families_refine_time_length_and_width_from_one_level():
+    from hygromorph.accuracy import LADDERS, ladder_points
+    from hygromorph.scene import load_scene_file
+
+    raw = load_scene_file(REPO / "cases" / "slow-wetting.toml")
+    points, entries = ladder_points(raw, LADDERS["coupled"], ["geometry.length=0.01", "geometry.width=0.002"])
+    by_family: dict[str, list[str]] = {}
+    for entry, point in zip(entries, points):
+        by_family.setdefault(entry["values"]["family"], []).append(point.hash)
+    shared = set(by_family["time-tolerance"]) & set(by_family["P3-length"]) & set(by_family["P3-width"])
+    assert len(shared) == 1  # the last time level (the default tolerance) is the first of the others
+    assert by_family["time-tolerance"][-1] == by_family["P3-length"][0] == by_family["P3-width"][0]
+    tolerances = [p.scene["solver"]["time_tolerance"] for p, e in zip(points, entries) if e["values"]["family"] == "time-tolerance"]
+    assert tolerances == sorted(tolerances, reverse=True) and len(set(tolerances)) == 3

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .accuracy import HELIX_TURNS, converged_errors, study_scales
+from .accuracy import HELIX_TURNS, LADDERS, converged_errors, ladder_settings, study_scales
 from .estimate import PROMISES
 from .outdir import user_path
 
@@ -43,10 +43,12 @@ def _mesh_label(row: pd.Series, path_mesh: bool = True) -> str:
             + (f", path {path} x {int(row['mesh.path_elements_width'])}" if path else ""))
 
 
-def read_study(study: Path) -> tuple[pd.DataFrame, str]:
-    """A study's accuracy.csv and its scene's name."""
+def read_study(study: Path) -> tuple[pd.DataFrame, str, bool]:
+    """A study's accuracy.csv, its scene's name, and whether its ladder refines the time step
+    control (a transient scene's: solved on its own mesh throughout, without a load path's)."""
     manifest = json.loads((study / "sweep.json").read_text())
-    return pd.read_csv(study / "accuracy.csv"), manifest.get("scene") or study.name
+    refines_time = "solver.time_tolerance" in ladder_settings(LADDERS.get(manifest.get("ladder", ""), ()))
+    return pd.read_csv(study / "accuracy.csv"), manifest.get("scene") or study.name, refines_time
 
 
 def preset_rows(acc: pd.DataFrame, scene: str, path_mesh: bool = True) -> list[dict]:
@@ -126,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     read = [read_study(s) for s in studies]
     ends_at = dict(item.split("=", 1) for item in args.ends_at)
-    converged = {scene: study / "converged.csv" for study, (_, scene) in zip(studies, read)}
-    for i, (acc, scene) in enumerate(read):
+    converged = {scene: study / "converged.csv" for study, (_, scene, _) in zip(studies, read)}
+    for i, (acc, scene, _) in enumerate(read):
         if scene in ends_at:
             twin = ends_at[scene]
             if twin not in converged:
@@ -135,10 +137,9 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
                 return 1
             limits = pd.read_csv(converged[twin]).set_index("output")["value"].to_dict()
-            read[i] = (converged_errors(acc, limits, study_scales(acc)), f"{scene} (ends at {twin})")
-    transient = {f"{scene} (ends at {twin})" for scene, twin in ends_at.items()}
-    presets = pd.DataFrame([row for acc, scene in read for row in preset_rows(acc, scene, scene not in transient)])
-    orders = pd.DataFrame([row for acc, scene in read for row in order_rows(acc, scene)])
+            read[i] = (converged_errors(acc, limits, study_scales(acc)), f"{scene} (ends at {twin})", True)
+    presets = pd.DataFrame([row for acc, scene, transient in read for row in preset_rows(acc, scene, not transient)])
+    orders = pd.DataFrame([row for acc, scene, _ in read for row in order_rows(acc, scene)])
     if args.csv:
         presets.to_csv(args.csv, index=False)
     print(markdown(presets, orders))

@@ -283,11 +283,10 @@ def converged_estimate(rows: pd.DataFrame, ladder: tuple[Family, ...], output: s
         return limit(*own[0]) if len(own) == 1 else math.nan
     if len(families) == 1 and not own:
         return limit(*families[0])
-    if len(families) > 1:
-        shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
-    else:  # the one family's level that an own-base family's level is but for its edge grading
-        shared = {folder for folder, mesh in _meshes(families[0][1]).items()
-                  if any(mesh == other for _, levels in own for other in _meshes(levels).values())}
+    shared = set.intersection(*(set(levels["folder"]) for _, levels in families))
+    if own:  # of those, the level that an own-base family's level is but for its edge grading
+        meshes = {mesh for _, levels in own for mesh in _meshes(levels).values()}
+        shared = {folder for folder, mesh in _meshes(families[0][1]).items() if folder in shared and mesh in meshes}
     if len(shared) != 1:
         return math.nan
     (base_folder,) = shared
@@ -303,7 +302,7 @@ def reference(table: pd.DataFrame, ladder: tuple[Family, ...]) -> tuple[pd.Serie
         return None
     top = good[good["mesh.order"] == good["mesh.order"].max()]
     finest = _finest(top)
-    scales = {o: _scale(finest, o) or 1.0 for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
+    scales = _scales(finest)
     limits = {o: converged_estimate(top, ladder, o, NOISE * scales[o]) for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
     return finest, scales, limits
 
@@ -356,10 +355,14 @@ def converged_errors(acc: pd.DataFrame, limits: dict[str, float], scales: dict[s
     return acc
 
 
-def study_scales(acc: pd.DataFrame) -> dict[str, float]:
-    """The outputs' scales (module doc) from a study's reference run."""
-    finest = acc[acc["reference"].astype(bool)].iloc[0]
+def _scales(finest: pd.Series) -> dict[str, float]:
+    """The outputs' scales (module doc) in the reference run `finest`."""
     return {o: _scale(finest, o) or 1.0 for o in (*OUTPUTS, *SHAPE_OUTPUTS)}
+
+
+def study_scales(acc: pd.DataFrame) -> dict[str, float]:
+    """The outputs' scales from a study's accuracy table (its row marked as the reference)."""
+    return _scales(acc[acc["reference"].astype(bool)].iloc[0])
 
 
 def converged_table(table: pd.DataFrame, ladder: tuple[Family, ...], scene: str, ladder_name: str) -> pd.DataFrame:

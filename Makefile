@@ -58,11 +58,11 @@ figures: setup
 # itself) on Figs. 3 and 4, the same on uniform rows along the length (`coil`) on the coils of
 # Fig. 5, the presets on Figs. 6 and 7 (quasi-static; measured against Figs. 4(b) and 5(a), the
 # steady states their ramps end at), and a coupled transient on a short strip (`coupled`:
-# slow-wetting on 10 mm x 2 mm at t = 5 s, refined in time, length and width);
+# slow-wetting on 10 mm x 2 mm at t = 5 s, refined in time, length, width and thickness);
 # then their converged values and preset runs into tests/references/converged.csv and
 # presets.csv (review the diff before committing them; tests/test_presets.py holds the presets to
 # their promises), and the table of docs/performance.md on stdout. A benchmark, not a test: about
-# 3 hours on 2 cores, one run at a time so that wall times are not disturbed; resumable (rerun it).
+# 5 hours on 2 cores (the coupled study 2 of them), one run at a time so that wall times are not disturbed; resumable (rerun it).
 ACCURACY_CLAMP := fig3a fig3b fig3c fig4a fig4b fig4c
 ACCURACY_COIL := fig5a fig5b
 .PHONY: accuracy

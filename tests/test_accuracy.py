@@ -179,7 +179,7 @@ def test_a_family_on_edge_graded_rows_adds_its_limit_without_holding_the_shared_
     assert math.isnan(converged_estimate(pd.DataFrame(shifted), ladder, "out", 0.0))
 
 
-def test_the_coupled_ladders_families_refine_time_length_and_width_from_one_level():
+def test_the_coupled_ladders_families_refine_time_length_width_and_thickness_from_one_level():
     from hygromorph.accuracy import LADDERS, ladder_points
     from hygromorph.scene import load_scene_file
 
@@ -188,8 +188,11 @@ def test_the_coupled_ladders_families_refine_time_length_and_width_from_one_leve
     by_family: dict[str, list[str]] = {}
     for entry, point in zip(entries, points):
         by_family.setdefault(entry["values"]["family"], []).append(point.hash)
-    shared = set(by_family["time-tolerance"]) & set(by_family["P3-length"]) & set(by_family["P3-width"])
-    assert len(shared) == 1  # the last time level (the default tolerance) is the first of the others
-    assert by_family["time-tolerance"][-1] == by_family["P3-length"][0] == by_family["P3-width"][0]
+    refining = ("time-tolerance", "P3-length", "P3-width", "P3-thickness")
+    shared = set.intersection(*(set(by_family[f]) for f in refining))
+    assert len(shared) == 1  # the last time level (the default tolerance) is a level of each of the others
+    (base,) = shared
+    assert by_family["time-tolerance"][-1] == by_family["P3-length"][0] == base
+    assert by_family["P3-width"][1] == by_family["P3-thickness"][1] == base  # refined both ways from it
     tolerances = [p.scene["solver"]["time_tolerance"] for p, e in zip(points, entries) if e["values"]["family"] == "time-tolerance"]
     assert tolerances == sorted(tolerances, reverse=True) and len(set(tolerances)) == 3

@@ -178,16 +178,23 @@ COIL = tuple(Family(f.name.replace("-graded", ""),
                     tuple({**level, "clamp_grading": 1.0} if "clamp_grading" in level else level for level in f.levels),
                     f.refined, f.diagonal, f.own_base) for f in CLAMP if f.name != "P3-grading")
 # Coupled transients on a short strip, stopped while the water still diffuses in (make accuracy:
-# slow-wetting on 10 mm x 2 mm at t = 5 s): P3 20 x 2 refined in time (the time step control's
-# tolerance divided by 4 twice, down to its default), along the length and across the width, each
-# from the same level; then the presets. About half an hour on 2 cores.
+# slow-wetting on 10 mm x 2 mm at t = 5 s, where sqrt(D t) = 70 um is less than the active
+# layer's 100 um): P3 20 x 4 x (2 + 2), rows graded towards the edges, refined in time (the time
+# step control's tolerance divided by 4 twice, down to its default), along the length, across the
+# width and through the layers, each from that level; then the presets. The directions interact
+# on coarser levels: from 20 x 2 x (1 + 1) two elements per layer move the tip by 4 %, from
+# 20 x 4 x (1 + 1) by 1.2 % (the corners where water enters through two faces). About an hour
+# on 2 cores.
+def _coupled(length: int = 20, width: int = 4, layers: int = 2, tolerance: float = 1e-3) -> dict[str, Any]:
+    return {**_mesh(3, length, width, layers, edges=EDGE_GRADING), "solver.time_tolerance": tolerance}
+
+
 COUPLED = (
     Family("presets", tuple(_preset(q) for q in ("draft", "standard", "fine"))),
-    Family("time-tolerance", tuple({**_mesh(3, 20, 2, 1), "solver.time_tolerance": t} for t in (1.6e-2, 4e-3, 1e-3)),
-           "solver.time_tolerance"),
-    Family("P3-length", tuple({**_mesh(3, n, 2, 1), "solver.time_tolerance": 1e-3} for n in (20, 40, 80)), "elements_length"),
-    Family("P3-width", tuple({**_mesh(3, 20, n, 1, edges=EDGE_GRADING), "solver.time_tolerance": 1e-3} for n in (2, 4, 8)),
-           "elements_width"),
+    Family("time-tolerance", tuple(_coupled(tolerance=t) for t in (1.6e-2, 4e-3, 1e-3)), "solver.time_tolerance"),
+    Family("P3-length", tuple(_coupled(length=n) for n in (20, 40, 80)), "elements_length"),
+    Family("P3-width", tuple(_coupled(width=n) for n in (2, 4, 8)), "elements_width"),
+    Family("P3-thickness", tuple(_coupled(layers=n) for n in (1, 2, 4)), "elements_top"),
 )
 LADDERS: dict[str, tuple[Family, ...]] = {"paper": PAPER, "clamp": CLAMP, "coil": COIL, "calibration": CALIBRATION, "presets": PRESETS,
                                           "transient": TRANSIENT, "coupled": COUPLED, "smoke": SMOKE, "coarse": COARSE}

@@ -514,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ladder", default="paper",
                    help="ladder of discretisations: paper (hours), clamp (graded towards the clamp: Figs. 3 and 4, 10-30 min each), coil (the same, uniform: the coils of Fig. 5), calibration (presets, length, width: an hour), "
                         "presets (the three presets), transient (time tolerances and presets), coupled (a coupled transient: time, "
-                        "length, width and presets), smoke (minutes), coarse (short test strips)")
+                        "length, width, thickness and presets), smoke (minutes), coarse (short test strips)")
     p.add_argument("--jobs", type=int, default=1,
                    help="FreeFEM processes at once (1: wall times are not disturbed by each other)")
     p.add_argument("--force", action="store_true",

@@ -11,6 +11,7 @@ to today (otherwise the study is stale: rerun `make accuracy`). Runs nothing hea
 """
 from __future__ import annotations
 
+import math
 
 import pandas as pd
 import pytest
@@ -21,8 +22,9 @@ from hygromorph.estimate_check import errors_against
 from hygromorph.mesh import coarsest_element, finest_element, grading_within
 from hygromorph.reduced import estimate
 from hygromorph.regression import STEADY_SCENES, scene_at
+from hygromorph.scene import SceneError, diffusion_length, resolve
 from hygromorph.schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, EDGE_MOST_ACROSS, ELEMENTS_PER_TURN,
-                               MAX_CLAMP_GRADING, QUALITY)
+                               FRONT_ACROSS, FRONT_CLAMP_GRADING, FRONT_LAYERS, MAX_CLAMP_GRADING, QUALITY)
 
 CONVERGED = pd.read_csv(REFERENCES / "converged.csv")
 PRESETS = pd.read_csv(REFERENCES / "presets.csv")
@@ -37,10 +39,16 @@ def converged(scene: str) -> pd.Series:
     return values
 
 
-def preset_row(scene: str, quality: str) -> pd.Series:
-    rows = PRESETS[(PRESETS["study"] == scene) & (PRESETS["mesh.quality"] == quality)]
-    assert len(rows) == 1, f"presets.csv has {len(rows)} {quality} rows of {scene}: run `make accuracy`"
+def preset_row(study: str, quality: str) -> pd.Series:
+    rows = PRESETS[(PRESETS["study"] == study) & (PRESETS["mesh.quality"] == quality)]
+    assert len(rows) == 1, f"presets.csv has {len(rows)} {quality} rows of {study}: run `make accuracy`"
     return rows.iloc[0]
+
+
+# make accuracy's coupled study (the Makefile's accuracy recipe): slow-wetting on a 10 mm x 2 mm
+# strip at t = 5 s, while the water still diffuses in (sqrt(D t) = 70 um into 100 um)
+COUPLED_STUDY = "slow-wetting-short"
+COUPLED_SHORT = ["geometry.length=0.01", "geometry.width=0.002", "load.end_time=5.0"]
 
 
 # Where a preset does not keep its promise (docs/performance.md, "make accuracy"), with why; the
@@ -48,8 +56,8 @@ def preset_row(scene: str, quality: str) -> pd.Series:
 KNOWN_MISSES: dict[tuple[str, str], str] = {}  # fig4b and fig5b at fine until fine graded its rows towards the edges
 
 
-def preset_errors(scene: str, quality: str) -> dict[str, float]:
-    row = preset_row(scene, quality)
+def preset_errors(scene: str, quality: str, study: str | None = None) -> dict[str, float]:
+    row = preset_row(study or scene, quality)
     assert row["converged"]
     return errors_against(row[["tip_ux_m", "tip_uy_m", "tip_uz_m"]].to_numpy(float), row["curvature_k1_per_m"],
                            row["twist_per_m"], converged(scene))
@@ -71,6 +79,49 @@ def test_the_study_ran_the_mesh_each_preset_resolves_to_today(scene: str, qualit
     mesh = scene_at(scene, quality)["mesh"]
     row = preset_row(scene, quality)
     assert {k: float(row[f"mesh.{k}"]) for k in MESH} == {k: float(mesh[k]) for k in MESH}
+
+
+@pytest.mark.parametrize("quality", tuple(PROMISES))
+def test_each_preset_keeps_its_promise_on_a_coupled_transient_while_the_water_diffuses_in(quality: str) -> None:
+    errors = preset_errors("slow-wetting", quality, COUPLED_STUDY)
+    assert max(errors.values()) <= PROMISES[quality], errors
+
+
+@pytest.mark.parametrize("quality", tuple(PROMISES))
+def test_the_coupled_study_ran_the_mesh_each_preset_resolves_to_today(quality: str) -> None:
+    mesh = scene_at("slow-wetting", quality, COUPLED_SHORT)["mesh"]
+    row = preset_row(COUPLED_STUDY, quality)
+    assert {k: float(row[f"mesh.{k}"]) for k in MESH} == {k: float(mesh[k]) for k in MESH}
+
+
+def test_a_diffusion_front_inside_the_active_layer_gets_elements_at_every_face_where_water_enters() -> None:
+    for quality in PROMISES:
+        resolved = scene_at("slow-wetting", quality, COUPLED_SHORT)
+        mesh, g = resolved["mesh"], resolved["geometry"]
+        front = diffusion_length(resolved)
+        assert front == pytest.approx((1e-9 * 5.0) ** 0.5) and front < g["thickness_top"]
+        assert mesh["edge_grading"] == EDGE_GRADING and mesh["elements_width"] >= FRONT_ACROSS[quality]
+        assert mesh["elements_top"] == max(1, math.ceil(FRONT_LAYERS[quality] * g["thickness_top"] / front))
+        assert mesh["clamp_grading"] >= FRONT_CLAMP_GRADING
+        # by the scene's own end time (120 s) the water has crossed the layer: the plain preset
+        plain = scene_at("slow-wetting", quality)["mesh"]
+        steady = scene_at("slow-wetting", quality, ["load.kind='steady'"])["mesh"]
+        assert {k: plain[k] for k in MESH} == {k: steady[k] for k in MESH}
+    assert [scene_at("slow-wetting", q, COUPLED_SHORT)["mesh"]["elements_top"] for q in PROMISES] == [1, 2, 2]
+    # a scene's own gradings stand
+    own = scene_at("slow-wetting", "standard", [*COUPLED_SHORT, "mesh.clamp_grading=2.0", "mesh.edge_grading=1.0"])["mesh"]
+    assert (own["clamp_grading"], own["edge_grading"], own["elements_width"]) == (2.0, 1.0, QUALITY["standard"]["elements_width"])
+    # the quasi-static mode solves no diffusion: no front
+    quasi = scene_at("slow-wetting", "standard", [*COUPLED_SHORT, "solver.transient_mode='quasi-static'"])["mesh"]
+    assert (quasi["elements_top"], quasi["edge_grading"]) == (1, 1.0)
+    # a passive top layer diffuses nothing: the scene's own error, not the rule's
+    with pytest.raises(SceneError, match="no active layer"):
+        resolve({"layers": {"top": {"model": "passive"}}, "load": {"kind": "transient", "end_time": 1.0}})
+
+
+def test_a_humidity_cycle_penetrates_by_its_period_over_pi() -> None:
+    cycle = scene_at("slow-wetting", "draft", ["load.profile='sine'", "load.period=10.0", "load.end_time=100.0"])
+    assert diffusion_length(cycle) == pytest.approx((1e-9 * 10.0 / math.pi) ** 0.5)
 
 
 @pytest.mark.parametrize("scene", STEADY_SCENES)

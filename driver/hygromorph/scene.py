@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, EDGE_MOST_ACROSS, ELEMENTS_PER_TURN, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS,
+from .schema import (BARREL_QUALITY, EDGE_ELEMENT, EDGE_GRADING, EDGE_MOST_ACROSS, ELEMENTS_PER_TURN, FRONT_ACROSS,
+                     FRONT_CLAMP_GRADING, FRONT_LAYERS, HASH_NEUTRAL_KEYS, HUMIDITY_KEYS,
                      LAYER_DEFAULTS, MAX_ASPECT_RATIO, MAX_CLAMP_GRADING, QUALITY, QUALITY_KEYS, SCHEMA, Key, SceneError,
                      layer_defaults, layer_keys)
 
@@ -222,7 +223,9 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
     try:
         shape = estimate(scene)
     except (SwellingError, ArithmeticError, ValueError, np.linalg.LinAlgError):
-        return {}  # no reduced shape (as run.guess_arguments): the plain preset
+        shape = None  # no reduced shape (as run.guess_arguments): the plain preset
+    if shape is None:
+        return _front_mesh(scene, {}, 0.0, own_grading, own_edges)
     mesh, length, quality = scene["mesh"], scene["geometry"]["length"], scene["mesh"]["quality"]
     turns = shape["turns"] or 0.0
     along = max(mesh["elements_length"], math.ceil(ELEMENTS_PER_TURN[quality] * turns))
@@ -243,6 +246,45 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
         standard["mesh"].update(_scene_aware(standard, own_grading, own_edges))
         changes.update(path_elements_length=standard["mesh"]["elements_length"],
                        path_elements_width=standard["mesh"]["elements_width"])
+    return _front_mesh(scene, changes, turns, own_grading, own_edges)
+
+
+def diffusion_length(scene: dict[str, Any]) -> float:
+    """How far the water diffuses into the active layer by the end of a transient, sqrt(D t): t is
+    the end time, or for a humidity cycle period / pi (its penetration depth) if that is shorter."""
+    load = scene["load"]
+    time = load["end_time"] if load["profile"] != "sine" else min(load["end_time"], load["period"] / math.pi)
+    return math.sqrt(scene["layers"]["top"]["diffusivity"] * time)
+
+
+def _front_mesh(scene: dict[str, Any], changes: dict[str, Any], turns: float, own_grading: bool,
+                own_edges: bool) -> dict[str, Any]:
+    """`changes` with the elements that a coupled transient's diffusion front needs where it has not
+    crossed the active layer by the end (FRONT_* in schema.py): rows across graded towards the
+    edges, the length graded towards the clamp (as far as ELEMENTS_PER_TURN allows) and elements
+    through the active layer per diffusion length. Other scenes: `changes` as they are."""
+    from .mesh import grading_within
+    from .run import transient_mode
+    # a passive top layer has no diffusion (_check_consistency then says what to change)
+    if scene["load"]["kind"] != "transient" or scene["layers"]["top"]["model"] != "active":
+        return changes
+    if transient_mode(scene)[0] != "coupled":
+        return changes
+    g, mesh, quality = scene["geometry"], scene["mesh"], scene["mesh"]["quality"]
+    front = diffusion_length(scene)
+    if front >= g["thickness_top"]:
+        return changes
+    changes = dict(changes)
+    layers = math.ceil(FRONT_LAYERS[quality] * g["thickness_top"] / front)
+    changes["elements_top"] = max(mesh["elements_top"], layers)
+    if not own_edges:
+        changes.update(elements_width=max(changes.get("elements_width", mesh["elements_width"]), FRONT_ACROSS[quality]),
+                       edge_grading=EDGE_GRADING)
+    if scene["boundary"]["support"] == "clamp" and not own_grading:
+        along = changes.get("elements_length", mesh["elements_length"])
+        per_turn = g["length"] / turns if turns else math.inf
+        grading = grading_within(g["length"], along, per_turn / ELEMENTS_PER_TURN[quality], FRONT_CLAMP_GRADING)
+        changes["clamp_grading"] = max(changes.get("clamp_grading", mesh["clamp_grading"]), grading)
     return changes
 
 

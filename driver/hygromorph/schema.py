@@ -274,6 +274,22 @@ EDGE_GRADING = 4.0
 # At most this many elements across: graded 4:1, their edge elements are W / 70, so a strip more
 # than 140 times wider than thick keeps edge elements wider than EDGE_ELEMENT thicknesses.
 EDGE_MOST_ACROSS = 32
+# A coupled transient whose water has not crossed the active layer by its end: the diffusion
+# length sqrt(D t) (t the end time; a humidity cycle's period / pi, its penetration depth) is
+# shorter than h_top. mu = mu_ext holds at the nodes of every face of the layer (the clamp's and
+# the interface included), so an element at such a face spreads the wetted skin, sqrt(D t) thick,
+# over its whole width. slow-wetting on 10 mm x 2 mm at t = 5 s (70 um into 100 um), P3, the tip
+# over |u_tip|: from 2 to 4 rows across (graded 4:1 towards the edges) it moves by 7 %, from 4
+# to 8 by 0.4 %; 20 uniform elements along are 1.2 % from 20 graded 10:1 towards the clamp, and
+# those within 0.14 % of the length's limit; a second element per layer moves it by 0.9 %, a
+# fourth by 0.01 % (docs/performance.md).
+# The presets then grade the rows across EDGE_GRADING:1 (at least FRONT_ACROSS of them: fine's
+# 0.3 % needs 8), grade the length FRONT_CLAMP_GRADING:1 towards the clamp (as far as the turns
+# allow), and put FRONT_LAYERS elements per diffusion length through the active layer (draft's
+# 5 % allows the one it has).
+FRONT_ACROSS: dict[str, int] = {"draft": 4, "standard": 4, "fine": 8}
+FRONT_CLAMP_GRADING = 10.0
+FRONT_LAYERS: dict[str, float] = {"draft": 0.0, "standard": 1.0, "fine": 1.0}
 # Keys added after runs were first cached whose default (in SCHEMA) reproduces what runs did
 # before: left out of a scene's hash while at that default, so that adding them keeps cached runs
 # valid.

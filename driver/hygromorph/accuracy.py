@@ -182,9 +182,9 @@ COIL = tuple(Family(f.name.replace("-graded", ""),
 # layer's 100 um): P3 20 x 4 x (2 + 2), rows graded towards the edges, refined in time (the time
 # step control's tolerance divided by 4 twice, down to its default), along the length, across the
 # width and through the layers, each from that level; then the presets. The directions interact
-# on coarser levels: from 20 x 2 x (1 + 1) two elements per layer move the tip by 4 %, from
-# 20 x 4 x (1 + 1) by 1.2 % (the corners where water enters through two faces). About an hour
-# on 2 cores.
+# on coarser levels: from 20 x 2 x (1 + 1) two elements per layer move the tip by 3.0 % of
+# |u_tip|, from 20 x 4 x (1 + 1) by 0.86 % (the corners where water enters through two faces).
+# About 2 hours on 2 cores.
 def _coupled(length: int = 20, width: int = 4, layers: int = 2, tolerance: float = 1e-3) -> dict[str, Any]:
     return {**_mesh(3, length, width, layers, edges=EDGE_GRADING), "solver.time_tolerance": tolerance}
 

@@ -216,15 +216,16 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
     """The scene-aware part of a preset, from the reduced model's shape: elements along the length
     for its turns (ELEMENTS_PER_TURN); on a clamped strip without a grading of its own, a barrel's
     mesh (BARREL_QUALITY), or at fine the grading its turns allow and, without an edge grading of
-    its own, the rows across the width that the free edges need (EDGE_ELEMENT)."""
+    its own, the rows across the width that the free edges need (EDGE_ELEMENT); on a coupled
+    transient whose diffusion front is still inside the active layer, the elements it needs
+    (_front_mesh)."""
     from .mesh import grading_within
     from .reduced import clamp_driven_barrel, estimate
     from .swelling import SwellingError
     try:
         shape = estimate(scene)
     except (SwellingError, ArithmeticError, ValueError, np.linalg.LinAlgError):
-        shape = None  # no reduced shape (as run.guess_arguments): the plain preset
-    if shape is None:
+        # no reduced shape (as run.guess_arguments): the plain preset, and a diffusion front's elements
         return _front_mesh(scene, {}, 0.0, own_grading, own_edges)
     mesh, length, quality = scene["mesh"], scene["geometry"]["length"], scene["mesh"]["quality"]
     turns = shape["turns"] or 0.0

@@ -281,8 +281,8 @@ EDGE_MOST_ACROSS = 32
 # over its whole width. slow-wetting on 10 mm x 2 mm at t = 5 s (70 um into 100 um), P3, the tip
 # over |u_tip|: from 2 to 4 rows across (graded 4:1 towards the edges) it moves by 7 %, from 4
 # to 8 by 0.4 %; 20 uniform elements along are 1.2 % from 20 graded 10:1 towards the clamp, and
-# those within 0.14 % of the length's limit; a second element per layer moves it by 0.9 %, a
-# fourth by 0.01 % (docs/performance.md).
+# those within 0.14 % of the length's limit; from one element per layer to two it moves by
+# 0.9 %, from two to four by 0.01 % (docs/performance.md).
 # The presets then grade the rows across EDGE_GRADING:1 (at least FRONT_ACROSS of them: fine's
 # 0.3 % needs 8), grade the length FRONT_CLAMP_GRADING:1 towards the clamp (as far as the turns
 # allow), and put FRONT_LAYERS elements per diffusion length through the active layer (draft's

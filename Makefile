@@ -62,7 +62,8 @@ figures: setup
 # then their converged values and preset runs into tests/references/converged.csv and
 # presets.csv (review the diff before committing them; tests/test_presets.py holds the presets to
 # their promises), and the table of docs/performance.md on stdout. A benchmark, not a test: about
-# 5 hours on 2 cores (the coupled study 2 of them), one run at a time so that wall times are not disturbed; resumable (rerun it).
+# 5 hours on 2 cores (the coupled study 2 of them), one run at a time so that wall times are not
+# disturbed; resumable (rerun it).
 ACCURACY_CLAMP := fig3a fig3b fig3c fig4a fig4b fig4c
 ACCURACY_COIL := fig5a fig5b
 .PHONY: accuracy

@@ -219,7 +219,6 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
     its own, the rows across the width that the free edges need (EDGE_ELEMENT); on a coupled
     transient whose diffusion front is still inside the active layer, the elements it needs
     (_front_mesh)."""
-    from .mesh import grading_within
     from .reduced import clamp_driven_barrel, estimate
     from .swelling import SwellingError
     try:
@@ -235,8 +234,7 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
         if clamp_driven_barrel(shape):
             changes.update(BARREL_QUALITY[quality])
         elif quality == "fine":
-            per_turn = length / turns if turns else math.inf
-            changes["clamp_grading"] = grading_within(length, along, per_turn / ELEMENTS_PER_TURN["fine"], MAX_CLAMP_GRADING)
+            changes["clamp_grading"] = _turn_grading(length, along, turns, quality, MAX_CLAMP_GRADING)
     if quality == "fine" and not own_edges:
         changes.update(_edge_rows(scene["geometry"], changes.get("elements_width", mesh["elements_width"])))
     if quality == "fine":
@@ -248,6 +246,14 @@ def _scene_aware(scene: dict[str, Any], own_grading: bool, own_edges: bool = Fal
         changes.update(path_elements_length=standard["mesh"]["elements_length"],
                        path_elements_width=standard["mesh"]["elements_width"])
     return _front_mesh(scene, changes, turns, own_grading, own_edges)
+
+
+def _turn_grading(length: float, along: int, turns: float, quality: str, most: float) -> float:
+    """The strongest grading towards the clamp, at most `most`, whose coarsest element keeps the
+    preset's ELEMENTS_PER_TURN on a strip of `turns` turns."""
+    from .mesh import grading_within
+    per_turn = length / turns if turns else math.inf
+    return grading_within(length, along, per_turn / ELEMENTS_PER_TURN[quality], most)
 
 
 def diffusion_length(scene: dict[str, Any]) -> float:
@@ -264,7 +270,6 @@ def _front_mesh(scene: dict[str, Any], changes: dict[str, Any], turns: float, ow
     crossed the active layer by the end (FRONT_* in schema.py): rows across graded towards the
     edges, the length graded towards the clamp (as far as ELEMENTS_PER_TURN allows) and elements
     through the active layer per diffusion length. Other scenes: `changes` as they are."""
-    from .mesh import grading_within
     from .run import transient_mode
     # a passive top layer has no diffusion (_check_consistency then says what to change)
     if scene["load"]["kind"] != "transient" or scene["layers"]["top"]["model"] != "active":
@@ -283,8 +288,7 @@ def _front_mesh(scene: dict[str, Any], changes: dict[str, Any], turns: float, ow
                        edge_grading=EDGE_GRADING)
     if scene["boundary"]["support"] == "clamp" and not own_grading:
         along = changes.get("elements_length", mesh["elements_length"])
-        per_turn = g["length"] / turns if turns else math.inf
-        grading = grading_within(g["length"], along, per_turn / ELEMENTS_PER_TURN[quality], FRONT_CLAMP_GRADING)
+        grading = _turn_grading(g["length"], along, turns, quality, FRONT_CLAMP_GRADING)
         changes["clamp_grading"] = max(changes.get("clamp_grading", mesh["clamp_grading"]), grading)
     return changes
 

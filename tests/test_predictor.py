@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import SMALL_SCENE, run_check
+from conftest import REPO, SMALL_SCENE, run_check
 from hygromorph.reduced import rod_position, rod_rotation
 from hygromorph.run import guess_arguments, mesh_arguments, run_scene
-from hygromorph.scene import freefem_arguments, resolve, scene_hash
+from hygromorph.scene import freefem_arguments, load_scene_file, resolve, scene_hash
 from hygromorph.schema import SCHEMA
 from hygromorph.shapes import midline_frame, shape_measures
 
@@ -121,6 +121,26 @@ def test_a_poor_guess_falls_back_to_the_path_reaches_its_tip_and_summary_records
     guess = fallback["guess"]
     assert math.copysign(1, guess["curvature"]) != math.copysign(1, small_path["curvature"][0])
     assert _same_tip(fallback, small_path), (fallback["tip_displacement"], small_path["tip_displacement"])
+
+
+@pytest.mark.cost(40)
+def test_a_guess_whose_first_direction_finds_no_descent_is_retried_damped_and_kept(tmp_path):
+    """Fig. 4(b)'s wide strip with its fibres at 60 deg: at the reduced model's shape the tangent is nearly
+    singular, and the first Newton direction (a correction of some 10 000 H) finds no step length that
+    lowers the energy or the residual. The attempt retries it from the damped tangent (hm_newton.idp),
+    converges and keeps its start, and ends at the load path's tip; without the retry it gave up at once
+    and followed the path (14 against 1 + 31 iterations, 24 Dec)."""
+    raw = load_scene_file(REPO / "cases" / "fig4b.toml")
+    raw["layers"]["top"]["fiber_angle"] = 60.0
+    raw["mesh"] = {"quality": "draft"}
+    reduced = _run(tmp_path, "reduced", resolve(raw))
+    raw["solver"] = {**raw.get("solver", {}), "start": "path"}
+    path = _run(tmp_path, "path", resolve(raw))
+    guess_rows = pd.read_csv(tmp_path / "reduced" / "newton.csv").query("stage == 'guess' and iteration > 0")
+    assert (guess_rows["step_length"] == 2.0 ** -7).any(), "the first direction found a descent: not the case tested"
+    assert reduced["start_used"] == "reduced"
+    assert reduced["newton_iterations"] < path["newton_iterations"]
+    assert _same_tip(reduced, path), (reduced["tip_displacement"], path["tip_displacement"])
 
 
 def test_a_scene_the_reduced_model_cannot_estimate_follows_the_path_without_a_guess(monkeypatch):

@@ -101,10 +101,16 @@ GENTLE = ("load.lambda_par=1.001", "solver.initial_step=1.0", "solver.max_step=1
 NESTED = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), tag="standard")
                for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # The same levels started on the load path from the flat strip (solver.start = "path", the
-# default before 18 Dec) beside the default start from the reduced model's shape: what the
-# predictor saves, scene by scene (`make bench LADDER=start`).
+# default before 18 Dec) beside the default start from the reduced model's shape.
 NESTED_PATH = tuple(Level(scene, 3, 40, 4, 1, path=(20, 2), overrides=('solver.start="path"',), tag="standard path")
                     for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
+# What the predictor saves, scene by scene, at the quality its target names (`make bench
+# LADDER=start`): the standard preset as it resolves today (scene-aware: the barrels fig3c and
+# fig4a on 40 x 8 graded towards the clamp), from the reduced model's shape (the default) and from
+# the load path.
+START = tuple(Level(scene, quality="standard", overrides=overrides, tag=tag)
+              for overrides, tag in (((), "reduced start"), (('solver.start="path"',), "path start"))
+              for scene in ("fig3a", "fig3b", "fig3c", "fig4a", "fig4b", "fig4c", "fig5a", "fig5b"))
 # The fine preset of the same scenes, as it resolves today (scene-aware; its load path on
 # standard's mesh): whether the full-load iterations on the final mesh grow with it. Not in the
 # paper ladder (about an hour on this machine).
@@ -168,7 +174,7 @@ COUPLED: tuple[Level, ...] = (
     coupled("slow-wetting", "standard", "bdf1"),
     *(coupled(f, "standard", "bdf1", COUPLED_MODE, tag="coupled") for f in ("fig6", "fig7")),
 )
-LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "start": (*NESTED, *NESTED_PATH), "fine": FINE,
+LADDERS = {"paper": LADDER, "quick": QUICK, "standard": NESTED, "start": START, "fine": FINE,
            "large": LARGE, "coupled": COUPLED}
 
 COLUMNS = ("scene", "element", "mesh", "dofs", "nnz", "assembly_s", "factorization_s", "residual_s",

@@ -123,6 +123,10 @@ def test_a_poor_guess_falls_back_to_the_path_reaches_its_tip_and_summary_records
     assert _same_tip(fallback, small_path), (fallback["tip_displacement"], small_path["tip_displacement"])
 
 
+# newton.csv's step length in the row of a line search that found no step (six halvings, hm_newton.idp)
+FAILED_SEARCH = 2.0 ** -7
+
+
 @pytest.mark.cost(40)
 def test_a_guess_whose_first_direction_finds_no_descent_is_retried_damped_and_kept(tmp_path):
     """Fig. 4(b)'s wide strip with its fibres at 60 deg: at the reduced model's shape the tangent is nearly
@@ -137,7 +141,7 @@ def test_a_guess_whose_first_direction_finds_no_descent_is_retried_damped_and_ke
     raw["solver"] = {**raw.get("solver", {}), "start": "path"}
     path = _run(tmp_path, "path", resolve(raw))
     guess_rows = pd.read_csv(tmp_path / "reduced" / "newton.csv").query("stage == 'guess' and iteration > 0")
-    assert (guess_rows["step_length"] == 2.0 ** -7).any(), "the first direction found a descent: not the case tested"
+    assert (guess_rows["step_length"] == FAILED_SEARCH).any(), "every direction found a descent: not the case tested"
     assert reduced["start_used"] == "reduced"
     assert reduced["newton_iterations"] < path["newton_iterations"]
     assert _same_tip(reduced, path), (reduced["tip_displacement"], path["tip_displacement"])

@@ -79,9 +79,10 @@ accuracy: setup
 # Where a steady solve spends its time: mesh ladders (P2, P3) on Figs. 3(a), 3(b) and 5(a) and a
 # nested P2 run of a few hundred thousand dofs; bench/results.csv and bench/scaling.png. A benchmark,
 # not a test: about 30 minutes on 2 cores, the 459k-dof level 11 of them (docs/performance.md); one run at a
-# time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: the standard preset of the
-# eight steady paper scenes; LADDER=start: the same started from the reduced model (the default)
-# and from the load path; LADDER=fine: their fine preset; LADDER=large: the levels of 60k dofs
+# time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: standard's uniform mesh on
+# the eight steady paper scenes; LADDER=start: the standard preset as it resolves today, from the
+# reduced model (the default) and from the load path (9 minutes); LADDER=fine: their fine preset;
+# LADDER=large: the levels of 60k dofs
 # and more (assembly against factorisation); LADDER=coupled: transient cost (issue 25) of
 # slow-wetting, the coupled hard cases step and diffusion-slow, and Figs. 6 and 7 forced coupled,
 # at draft and standard with BDF1 and BDF2, beside a time reference and the quasi-static paths

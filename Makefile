@@ -82,8 +82,8 @@ accuracy: setup
 # time; resumable (rerun it). LADDER=quick: 4 minutes; LADDER=standard: standard's uniform mesh on
 # the eight steady paper scenes; LADDER=start: the standard preset as it resolves today, from the
 # reduced model (the default) and from the load path (9 minutes); LADDER=fine: their fine preset;
-# LADDER=large: the levels of 60k dofs
-# and more (assembly against factorisation); LADDER=coupled: transient cost (issue 25) of
+# LADDER=large: the levels of 60k dofs and more (assembly against factorisation); LADDER=coupled:
+# transient cost (issue 25) of
 # slow-wetting, the coupled hard cases step and diffusion-slow, and Figs. 6 and 7 forced coupled,
 # at draft and standard with BDF1 and BDF2, beside a time reference and the quasi-static paths
 # of the three (bench/coupled/results.csv, lag.csv; about 1.5 h, docs/transient.md). A

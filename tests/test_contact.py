@@ -137,3 +137,21 @@ def test_a_symmetric_self_contact_is_the_same_problem_as_one_half_on_a_rigid_pla
     assert pair["max_pressure"] == pytest.approx(plane["max_pressure"], rel=0.02)
     facet = 40.0 / 16 / 2  # the strip's length over its elements, split in two for P2
     assert plane["contact_start_x"] - facet - 1e-9 <= pair["contact_start_x"] <= plane["contact_start_x"]
+
+
+@pytest.mark.cost(15)
+def test_the_midsurface_contact_finds_a_reflected_strips_interface_and_matches_the_plane_in_force(tmp_path):
+    """The mirror pair with the mid-surface formulation: the lower strip is the upper one reflected,
+    so its interface lies 3 thicknesses below z = 0 with its top layer underneath, and the contact
+    must find it by the layers' regions. The pair presses its tips together and carries the force of
+    the upper strip alone on a plane moved half the offset towards it. The two problems differ only
+    in the tips' rims, which the mid-surface formulation rounds (0.5 % in the force; contact.md)."""
+    values = {}
+    for mode in ("pair", "plane"):
+        out = tmp_path / f"{mode}.csv"
+        run_check("checks/contact_mirror.edp", MIRROR + ["-hm_check_mode", mode, "-hm_check_out", str(out),
+                                                         "-hm_contact_formulation", "midsurface"], tmp_path)
+        values[mode] = pd.read_csv(out).set_index("name")["value"]
+        assert values[mode]["converged"] == 1, mode
+        assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
+    assert values["pair"]["contact_force"] == pytest.approx(values["plane"]["contact_force"], rel=1e-2)

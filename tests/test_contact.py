@@ -116,6 +116,19 @@ MIRROR = ["-hm_layers_top_fiber_angle", "0", "-hm_load_lambda_par", "1.02", "-hm
           "-hm_solver_update", "additive"]
 
 
+def run_mirror_pair_and_plane(tmp_path, extra: list[str]) -> tuple[pd.Series, pd.Series]:
+    """contact_mirror.edp's pair and its one strip on the plane, each converged with its tips
+    pressing (at least 3 pairs): their name -> value rows."""
+    values = {}
+    for mode in ("pair", "plane"):
+        out = tmp_path / f"{mode}.csv"
+        run_check("checks/contact_mirror.edp", MIRROR + extra + ["-hm_check_mode", mode, "-hm_check_out", str(out)], tmp_path)
+        values[mode] = pd.read_csv(out).set_index("name")["value"]
+        assert values[mode]["converged"] == 1, mode
+        assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
+    return values["pair"], values["plane"]
+
+
 @pytest.mark.cost(55)
 def test_a_symmetric_self_contact_is_the_same_problem_as_one_half_on_a_rigid_plane(tmp_path):
     """Two equal cantilevers curl towards each other and press their tips together; each is symmetric
@@ -123,14 +136,7 @@ def test_a_symmetric_self_contact_is_the_same_problem_as_one_half_on_a_rigid_pla
     plane there (a separate code path) gives the same shape, contact force and largest pressure, to
     the faceting of the contact surface: the pair's contact zone starts one contact facet earlier
     (a slave's reaction goes to the facet's vertices)."""
-    values = {}
-    for mode in ("pair", "plane"):
-        out = tmp_path / f"{mode}.csv"
-        run_check("checks/contact_mirror.edp", MIRROR + ["-hm_check_mode", mode, "-hm_check_out", str(out)], tmp_path)
-        values[mode] = pd.read_csv(out).set_index("name")["value"]
-        assert values[mode]["converged"] == 1, mode
-        assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
-    pair, plane = values["pair"], values["plane"]
+    pair, plane = run_mirror_pair_and_plane(tmp_path, [])
     assert pair["tip_uz"] == pytest.approx(plane["tip_uz"], rel=1e-4)
     assert pair["tip_ux"] == pytest.approx(plane["tip_ux"], rel=1e-3)
     assert pair["contact_force"] == pytest.approx(plane["contact_force"], rel=1e-4)
@@ -146,12 +152,5 @@ def test_the_midsurface_contact_finds_a_reflected_strips_interface_and_matches_t
     must find it by the layers' regions. The pair presses its tips together and carries the force of
     the upper strip alone on a plane moved half the offset towards it. The two problems differ only
     in the tips' rims, which the mid-surface formulation rounds (0.5 % in the force; contact.md)."""
-    values = {}
-    for mode in ("pair", "plane"):
-        out = tmp_path / f"{mode}.csv"
-        run_check("checks/contact_mirror.edp", MIRROR + ["-hm_check_mode", mode, "-hm_check_out", str(out),
-                                                         "-hm_contact_formulation", "midsurface"], tmp_path)
-        values[mode] = pd.read_csv(out).set_index("name")["value"]
-        assert values[mode]["converged"] == 1, mode
-        assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
-    assert values["pair"]["contact_force"] == pytest.approx(values["plane"]["contact_force"], rel=1e-2)
+    pair, plane = run_mirror_pair_and_plane(tmp_path, ["-hm_contact_formulation", "midsurface"])
+    assert pair["contact_force"] == pytest.approx(plane["contact_force"], rel=1e-2)

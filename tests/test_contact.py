@@ -66,6 +66,36 @@ def test_midsurface_contacts_smoothed_penalty_is_differentiated_exactly_in_its_b
     assert_second_order(table)
 
 
+@pytest.mark.cost(3)
+@pytest.mark.parametrize("order", sorted(CHECKS))
+def test_smooth_contact_residual_and_tangent_are_the_derivatives_of_its_energy(tmp_path, order):
+    """The smooth formulation on the same two boxes: each interface point against the smooth surface
+    through the other box's interface triangles, their plane distances averaged with weights that
+    end smoothly. Its residual and tangent match central differences of its energy and residual to
+    O(h^2), down to round-off."""
+    out = tmp_path / "c.csv"
+    run_check(CHECKS[order], ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth"], tmp_path)
+    table = pd.read_csv(out).set_index("h")
+    assert table["active_pairs"].min() >= 100, "the check must have contacts to check"
+    # the depth imposed, 0.15, plus the contact's offset, 0.05
+    assert 0.15 < table["max_depth"].iloc[0] < 0.3
+    assert_second_order(table)
+
+
+@pytest.mark.cost(1)
+def test_smooth_contacts_fade_and_normal_step_are_differentiated_exactly(tmp_path):
+    """With the fade raised to a weight of 2 and the normal step moved onto the pairs' distances,
+    every group in contact is faded out by its weight and every pair stepped down by its distance
+    along the normal: the residual and tangent still match central differences to O(h^2)."""
+    out = tmp_path / "c.csv"
+    run_check(CHECKS[2], ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth",
+                          "-hm_check_smooth_fade", "2", "-hm_check_smooth_reach", "-0.6,0.0"], tmp_path)
+    table = pd.read_csv(out).set_index("h")
+    assert table["faded_groups"].min() >= 50, "the groups must lie in the fade"
+    assert table["stepped_pairs"].min() >= 500, "the pairs must lie in the normal step"
+    assert_second_order(table)
+
+
 PATCH = ["-hm_layers_top_model", "passive", "-hm_layers_top_shear_modulus", "50e6", "-hm_layers_top_lame_modulus", "0",
          "-hm_layers_bottom_lame_modulus", "0", "-hm_solver_update", "additive"]
 
@@ -90,6 +120,42 @@ def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_appli
     # each face's slaves and facets both push: the depth is the traction over 2 k, k = penalty G / h_n
     h_n = 0.125
     assert value["max_depth"] == pytest.approx(applied / (2.0 * penalty / h_n), rel=1e-6)
+
+
+@pytest.mark.cost(8)
+def test_the_smooth_contact_carries_the_exact_uniform_pressure_where_its_kernel_sees_the_foots_triangles(tmp_path):
+    """The patch test with the smooth formulation and a kernel narrower than the matching meshes'
+    spacing (0.6 of a triangle's longest edge): a point over a vertex of the other interface weighs
+    only the triangles around it, so the formulation is exact there. Every interface vertex carries
+    the traction the held faces carry, to round-off, and Newton converges quadratically (the
+    mid-surface formulation stalls here at a relative residual of 4e-5: docs/contact.md)."""
+    out = tmp_path / "patch.csv"
+    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth",
+                                                   "-hm_check_smooth_radius", "0.6"], tmp_path)
+    value = pd.read_csv(out).set_index("name")["value"]
+    assert value["converged"] == 1 and value["newton_iterations"] <= 10
+    assert value["vertices"] >= 50
+    applied = value["applied_traction"]
+    assert applied > 0.01, "the blocks are pressed together"
+    assert value["pressure_min"] == pytest.approx(applied, rel=1e-8)
+    assert value["pressure_max"] == pytest.approx(applied, rel=1e-8)
+    assert value["analytic_traction"] == pytest.approx(applied, rel=1e-8)
+
+
+@pytest.mark.cost(20)
+@pytest.mark.parametrize("upper", [[], ["-hm_check_shift", "0.0123"], ["-hm_check_upper_elements", "5"]])
+def test_the_smooth_contacts_newton_converges_on_matching_shifted_and_non_matching_blocks(tmp_path, upper):
+    """The patch test with the smooth formulation at its default kernel, on matching meshes, with the
+    upper block shifted off them, and on 5 x 5 over 4 x 4 elements: Newton converges to the final
+    tolerance in a few iterations (the residual is continuous where a point passes from one triangle
+    to the next, where the mid-surface formulation's jumps and stalls at 4e-5 to 8e-5). The
+    pressure's spread, the kernel's, is in docs/contact.md."""
+    out = tmp_path / "patch.csv"
+    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth"] + upper,
+              tmp_path)
+    value = pd.read_csv(out).set_index("name")["value"]
+    assert value["converged"] == 1 and value["newton_iterations"] <= 20
+    assert value["applied_traction"] > 0.01, "the blocks are pressed together"
 
 
 @pytest.mark.cost(14)

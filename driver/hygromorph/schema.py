@@ -203,11 +203,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "formulation": Key(str, "faces", doc="faces: the outer faces' points against their facets (sharp edges: "
                            "an edge meeting an edge head-on stops the path); midsurface: the layers' interface against "
                            "itself, the layers' thicknesses as the clearance and its rims rounded, so that edges and "
-                           "tips slide over one another (docs/contact.md)", choices=("faces", "midsurface")),
+                           "tips slide over one another; smooth: the same interface seen as a smooth surface through its "
+                           "triangles, so that a point's force does not jump from one triangle to the next (docs/contact.md)",
+                           choices=("faces", "midsurface", "smooth")),
         "max_iterations": Key(int, 60, "", "Newton iterations per load step with the contact on (or "
                               "solver.max_iterations if larger): a step whose parts slide on one another takes many "
                               "short, damped corrections", low=1, high=10000),
-        "offset": positive(0.05, "", "midsurface: parts touch this many strip thicknesses apart (their layers' "
+        "offset": positive(0.05, "", "midsurface and smooth: parts touch this many strip thicknesses apart (their layers' "
                            "thicknesses plus this)", high=1.0),
     },
     "output": {

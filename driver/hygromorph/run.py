@@ -183,6 +183,11 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             "max_depth": result["contact_max_depth"], "max_pressure": result["contact_max_pressure"],
             "slaves": int(result["contact_slaves"]), "facets": int(result["contact_facets"]),
             "searches": int(result["contact_searches"]), "search_cpu_s": result["contact_search_cpu_s"]}
+        if "contact_rim_groups" in result:
+            # the smooth formulation: points in contact beyond another part's rim, where its surface
+            # fades out, and their smallest (extrapolated) gap; min_gap leaves them out
+            summary["contact"]["rim_contacts"] = int(result["contact_rim_groups"])
+            summary["contact"]["rim_min_gap"] = result.get("contact_rim_min_gap")
     for key in ("time_steps", "time_order_2_steps", "displacement_dofs", "mu_dofs", "settled", "frames"):
         if key in result:
             summary[key] = int(result[key])

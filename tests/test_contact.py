@@ -6,7 +6,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from conftest import run_check
+from conftest import REPO, run_check
 
 CHECKS = {1: "checks/contact_fd-p1.edp", 2: "checks/contact_fd.edp", 3: "checks/contact_fd-p3.edp"}
 
@@ -83,15 +83,17 @@ def test_smooth_contact_residual_and_tangent_are_the_derivatives_of_its_energy(t
 
 
 @pytest.mark.cost(1)
-def test_smooth_contacts_fade_and_normal_step_are_differentiated_exactly(tmp_path):
-    """With the fade raised to a weight of 2 and the normal step moved onto the pairs' distances,
-    every group in contact is faded out by its weight and every pair stepped down by its distance
-    along the normal: the residual and tangent still match central differences to O(h^2)."""
+@pytest.mark.parametrize("moved, faded", [(["-hm_check_smooth_fade", "2", "-hm_check_smooth_reach", "-0.6,0.0"], 50),
+                                          (["-hm_check_smooth_inner", "0.6,1.0"], 0)])
+def test_smooth_contacts_fade_and_normal_steps_are_differentiated_exactly(tmp_path, moved, faded):
+    """With the fade raised to a weight of 2 and the outer normal step moved onto the pairs'
+    distances, every group in contact is faded out by its weight and every pair stepped down by its
+    distance along the normal; with the inner step moved there, every pair is stepped up. The
+    residual and tangent still match central differences to O(h^2)."""
     out = tmp_path / "c.csv"
-    run_check(CHECKS[2], ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth",
-                          "-hm_check_smooth_fade", "2", "-hm_check_smooth_reach", "-0.6,0.0"], tmp_path)
+    run_check(CHECKS[2], ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth"] + moved, tmp_path)
     table = pd.read_csv(out).set_index("h")
-    assert table["faded_groups"].min() >= 50, "the groups must lie in the fade"
+    assert table["faded_groups"].min() >= faded, "the groups must lie in the fade"
     assert table["stepped_pairs"].min() >= 500, "the pairs must lie in the normal step"
     assert_second_order(table)
 
@@ -220,3 +222,33 @@ def test_the_midsurface_contact_finds_a_reflected_strips_interface_and_matches_t
     in the tips' rims, which the mid-surface formulation rounds (0.5 % in the force; contact.md)."""
     pair, plane = run_mirror_pair_and_plane(tmp_path, ["-hm_contact_formulation", "midsurface"])
     assert pair["contact_force"] == pytest.approx(plane["contact_force"], rel=1e-2)
+
+
+# the scene's overrides, as on the command line (docs/contact.md, "Status")
+COIL_15MM = ["geometry.length=0.015", 'contact.self="on"', 'contact.formulation="smooth"', "solver.path_tolerance=1e-4",
+             "contact.max_iterations=400", 'mesh.quality="draft"']
+THICKNESS = 2e-4  # fig5b's strip, m
+
+
+@pytest.mark.cost(140)
+def test_a_coil_with_the_smooth_contact_lies_inside_itself_without_overlap(tmp_path):
+    """Fig. 5(b) on a 15 mm strip at draft (1.3 turns) with the smooth contact: the load path and the
+    full-load solve converge, and the last part of the coil lies inside the first at the layers'
+    clearance instead of passing through it. No point over another part's surface is deeper than
+    1 % of the thickness (the issue's bound), and the inner part's mean radius is smaller by more
+    than a quarter of a thickness (half a thickness on 24 Dec; without the contact it is 0.01 mm
+    larger: the last part passes through the first). Points that meet another part beyond its rim
+    are reported apart."""
+    from hygromorph.run import run_scene
+    from hygromorph.scene import apply_overrides, load_scene_file, resolve
+
+    scene = resolve(apply_overrides(load_scene_file(REPO / "cases" / "fig5b.toml"), COIL_15MM))
+    summary = run_scene(scene, tmp_path / "coil", render=False)
+    assert summary["converged"], summary.get("error")
+    contact = summary["contact"]
+    assert contact["on"] and contact["pairs"] >= 20, "the coil presses on itself"
+    assert contact["min_gap"] >= -0.01 * THICKNESS
+    assert "rim_contacts" in contact
+    radii = summary["turn_radii"]
+    assert len(radii) == 2
+    assert radii[0] - radii[1] >= 0.25 * THICKNESS, "the last part lies inside the first"

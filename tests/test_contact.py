@@ -102,16 +102,16 @@ PATCH = ["-hm_layers_top_model", "passive", "-hm_layers_top_shear_modulus", "50e
          "-hm_layers_bottom_lame_modulus", "0", "-hm_solver_update", "additive"]
 
 
-@pytest.mark.cost(12)
-@pytest.mark.parametrize("penalty", [10.0, 1000.0])
-def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_applied_one(tmp_path, penalty):
-    """The patch test: two equal P2 blocks (Poisson's ratio 0), one pushed 0.02 thicknesses into
-    the other between held end faces. The pressure at every vertex of both faces in contact is the
-    traction the held faces carry and the blocks' stress at their stretch (5.2), to round-off; the
-    depth left is that traction over the two passes' penalty."""
+def run_patch(tmp_path, extra: list[str]) -> pd.Series:
+    """contact_patch.edp with its options and `extra`: its name -> value rows."""
     out = tmp_path / "patch.csv"
-    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_check_penalty", str(penalty)], tmp_path)
-    value = pd.read_csv(out).set_index("name")["value"]
+    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out)] + extra, tmp_path)
+    return pd.read_csv(out).set_index("name")["value"]
+
+
+def assert_uniform_applied_pressure(value: pd.Series) -> None:
+    """Newton converged, and every vertex of the faces in contact (50 or more) carries the traction
+    the held faces carry, which is the blocks' stress at their stretch (5.2), to round-off."""
     assert value["converged"] == 1
     assert value["vertices"] >= 50
     applied = value["applied_traction"]
@@ -119,6 +119,18 @@ def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_appli
     assert value["analytic_traction"] == pytest.approx(applied, rel=1e-8)
     assert value["pressure_min"] == pytest.approx(applied, rel=1e-8)
     assert value["pressure_max"] == pytest.approx(applied, rel=1e-8)
+
+
+@pytest.mark.cost(12)
+@pytest.mark.parametrize("penalty", [10.0, 1000.0])
+def test_two_blocks_pressed_together_carry_a_uniform_pressure_equal_to_the_applied_one(tmp_path, penalty):
+    """The patch test: two equal P2 blocks (Poisson's ratio 0), one pushed 0.02 thicknesses into
+    the other between held end faces. The pressure at every vertex of both faces in contact is the
+    traction the held faces carry and the blocks' stress at their stretch (5.2), to round-off; the
+    depth left is that traction over the two passes' penalty."""
+    value = run_patch(tmp_path, ["-hm_check_penalty", str(penalty)])
+    assert_uniform_applied_pressure(value)
+    applied = value["applied_traction"]
     # each face's slaves and facets both push: the depth is the traction over 2 k, k = penalty G / h_n
     h_n = 0.125
     assert value["max_depth"] == pytest.approx(applied / (2.0 * penalty / h_n), rel=1e-6)
@@ -131,17 +143,9 @@ def test_the_smooth_contact_carries_the_exact_uniform_pressure_where_its_kernel_
     only the triangles around it, so the formulation is exact there. Every interface vertex carries
     the traction the held faces carry, to round-off, and Newton converges quadratically (the
     mid-surface formulation stalls here at a relative residual of 4e-5: docs/contact.md)."""
-    out = tmp_path / "patch.csv"
-    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth",
-                                                   "-hm_check_smooth_radius", "0.6"], tmp_path)
-    value = pd.read_csv(out).set_index("name")["value"]
-    assert value["converged"] == 1 and value["newton_iterations"] <= 10
-    assert value["vertices"] >= 50
-    applied = value["applied_traction"]
-    assert applied > 0.01, "the blocks are pressed together"
-    assert value["pressure_min"] == pytest.approx(applied, rel=1e-8)
-    assert value["pressure_max"] == pytest.approx(applied, rel=1e-8)
-    assert value["analytic_traction"] == pytest.approx(applied, rel=1e-8)
+    value = run_patch(tmp_path, ["-hm_contact_formulation", "smooth", "-hm_check_smooth_radius", "0.6"])
+    assert_uniform_applied_pressure(value)
+    assert value["newton_iterations"] <= 10
 
 
 @pytest.mark.cost(20)
@@ -152,10 +156,7 @@ def test_the_smooth_contacts_newton_converges_on_matching_shifted_and_non_matchi
     tolerance in a few iterations (the residual is continuous where a point passes from one triangle
     to the next, where the mid-surface formulation's jumps and stalls at 4e-5 to 8e-5). The
     pressure's spread, the kernel's, is in docs/contact.md."""
-    out = tmp_path / "patch.csv"
-    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_contact_formulation", "smooth"] + upper,
-              tmp_path)
-    value = pd.read_csv(out).set_index("name")["value"]
+    value = run_patch(tmp_path, ["-hm_contact_formulation", "smooth"] + upper)
     assert value["converged"] == 1 and value["newton_iterations"] <= 20
     assert value["applied_traction"] > 0.01, "the blocks are pressed together"
 

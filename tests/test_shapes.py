@@ -73,3 +73,36 @@ def test_turn_radii_of_a_helix_are_its_radius_and_of_a_spiral_grow_by_its_step_p
     spiral = np.column_stack([grow * np.sin(angle), np.zeros_like(angle), grow * np.cos(angle)])
     steps = np.diff(turn_radii(spiral, axis)[:3])
     assert np.allclose(steps, 2e-4, rtol=0.05)
+
+
+def test_closest_turn_distance_of_a_roll_is_its_step_and_of_a_ribbon_helix_the_gap_between_its_edges():
+    """closest_turn_distance (shapes.py), which checks the contact's min_gap without using it: the
+    smallest distance between two places of the strip's interface at least half a turn apart. A
+    roll whose radius grows by 0.2 mm per turn has its turns 0.2 mm apart (to the sampling's chord
+    error, about 1 %); a ribbon helix of pitch 6 mm and width 5 mm along its axis has its edges 1 mm
+    apart along the axis, 0.953 mm at their closest; with a pitch of 4 mm its turns overlap, and the
+    distance is 0 to the chord error."""
+    import math
+
+    import numpy as np
+
+    from hygromorph.shapes import closest_turn_distance
+
+    def strip(angle: np.ndarray, radius: np.ndarray, pitch: float, width: float):
+        mid = np.column_stack([radius * np.sin(angle), pitch * angle / (2.0 * np.pi), radius * np.cos(angle)])
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(mid, axis=0), axis=1))])
+        half_width = np.array([0.0, 0.5 * width, 0.0])
+        return arc, mid - half_width, mid, mid + half_width
+
+    angle = np.linspace(0.0, 3.5 * 2.0 * np.pi, 301)
+    roll = strip(angle, 3e-3 + 2e-4 * angle / (2.0 * np.pi), 0.0, 5e-3)
+    assert math.isclose(closest_turn_distance(*roll, half_turn=math.pi * 3e-3), 2e-4, rel_tol=0.02)
+    apart = strip(angle, np.full_like(angle, 3e-3), 6e-3, 5e-3)
+    # the two edges' helices, 1 mm apart along the axis at the same angle, come closest a little aside:
+    # (g - c d)^2 + (2 R sin(d / 2))^2 at its least over the angle d between them, g = 1 mm, c = 6 mm / 2 pi
+    d = np.linspace(-0.5, 0.5, 200001)
+    edges = float(np.sqrt(np.min((1e-3 - 6e-3 / (2.0 * np.pi) * d) ** 2 + (2.0 * 3e-3 * np.sin(d / 2.0)) ** 2)))
+    assert 0.95e-3 < edges < 0.96e-3
+    assert math.isclose(closest_turn_distance(*apart, half_turn=math.pi * 3e-3), edges, rel_tol=1e-3)
+    overlapping = strip(angle, np.full_like(angle, 3e-3), 4e-3, 5e-3)
+    assert closest_turn_distance(*overlapping, half_turn=math.pi * 3e-3) < 0.02 * 2e-4

@@ -38,7 +38,7 @@ TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
 
 UNITS = {
     "tip_displacement": "m", "curvature": "1/m", "twist": "1/m", "width_curvature": "1/m",
-    "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "turn_radii": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
+    "helix_radius": "m", "helix_pitch": "m", "axial_width": "m", "turn_radii": "m", "closest_turn_distance": "m", "elastic_energy": "J", "wall_s": "s", "cpu_s": "s",
     "mu0": "J/mol", "mu_ext": "J/mol", "relative_humidity0": "", "relative_humidity": "",
     "time_reached": "s", "water_mol": "mol", "uptake_mol": "mol", "flux_mol": "mol", "rate_mol": "mol", "timings": "s (the *_cpu_s entries)",
     "error_estimate": "those of the outputs estimated (m, 1/m); relative: a fraction",
@@ -145,6 +145,7 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             "axial_width": measures["axial_width"],
             "self_overlap": measures["self_overlap"],
             "turn_radii": measures.get("turn_radii"),
+            "closest_turn_distance": measures.get("closest_turn_distance"),
         })
         if measures["self_overlap"] and not result.get("contact_on"):
             summary.setdefault("warnings", []).append(

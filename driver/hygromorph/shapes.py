@@ -17,6 +17,12 @@ Turn radii (strips of more than one turn): the mid-line seen along the helix axi
 centre of the circle that fits it best; each turn's mean distance from that centre, the turns
 counted by the angle swept about it from the clamp. With self-contact the outer turns lie on
 the inner ones, about one strip thickness farther out per turn.
+Closest turn distance (strips of more than one turn): the smallest distance between the interface
+z = 0 at two places of the strip at least half a turn apart along it, from the sampled lines
+(the surface quadratic across the width through the edge lines and the mid-line, as triangles).
+It does not use the contact's own gap, so it checks min_gap: with the contact, turns that touch
+lie about the clearance apart (the two layers' thicknesses plus contact.offset); without it,
+turns that pass through each other give about 0.
 Self-overlap: the strip spans W |d1 . e| along the helix axis e; with more than one turn and a
 pitch below that span, successive turns pass through each other (the model has no contact, as
 in the paper's Figs. 3(a), 4(a) and 5(b)).
@@ -72,7 +78,7 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
     out: dict[str, float | bool | None] = {
         "k1": mean["k1"], "k2": mean["k2"], "tau": tau, "width_curvature": mean["width_curvature"],
         "frenet_curvature": kappa, "helix_radius": None, "helix_pitch": None, "turns": None,
-        "axial_width": None, "self_overlap": False, "turn_radii": None,
+        "axial_width": None, "self_overlap": False, "turn_radii": None, "closest_turn_distance": None,
     }
     if omega2 * length ** 2 > 1e-6:  # bent or twisted: a (possibly degenerate) helix
         out["helix_radius"] = kappa / omega2
@@ -89,6 +95,8 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
         out["self_overlap"] = bool(out["turns"] > 1.0 and out["helix_pitch"] < out["axial_width"])
         if out["turns"] > 1.0:
             out["turn_radii"] = turn_radii(frame[["x_mid", "y_mid", "z_mid"]].to_numpy(), axis)
+            lines = [frame[[f"x_{n}", f"y_{n}", f"z_{n}"]].to_numpy() for n in ("minus", "mid", "plus")]
+            out["closest_turn_distance"] = closest_turn_distance(X, *lines, math.pi / math.sqrt(omega2))
     return out
 
 
@@ -107,3 +115,64 @@ def turn_radii(midline: np.ndarray, axis: np.ndarray) -> list[float]:
     turn = np.floor(np.abs(angle - angle[0]) / (2.0 * math.pi)).astype(int)
     radius = np.hypot(u - a, v - b)
     return [float(radius[turn == k].mean()) for k in range(turn.max() + 1) if np.any(turn == k)]
+
+
+def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance from each point p[k] to the triangle (a[k], b[k], c[k]) (rows): the closest point by
+    the triangle's Voronoi regions (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    tiny = 1e-300
+    # the face, then each edge and vertex region overrides where it applies (last wins)
+    denom = va + vb + vc + tiny
+    q = a + ab * (vb / denom)[:, None] + ac * (vc / denom)[:, None]
+    regions = [
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda: a + ac * (d2 / (d2 - d6 + tiny))[:, None]),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda: a + ab * (d1 / (d1 - d3 + tiny))[:, None]),
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+         lambda: b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6) + tiny))[:, None]),
+        ((d1 <= 0) & (d2 <= 0), lambda: a),
+        ((d3 >= 0) & (d4 <= d3), lambda: b),
+        ((d6 >= 0) & (d5 <= d6), lambda: c),
+    ]
+    for where, point in regions:
+        q = np.where(where[:, None], point(), q)
+    return np.linalg.norm(p - q, axis=1)
+
+
+def closest_turn_distance(X: np.ndarray, minus: np.ndarray, mid: np.ndarray, plus: np.ndarray, half_turn: float,
+                          across: int = 11, nearest: int = 8) -> float:
+    """Smallest distance between two places of the surface through the lines `minus`, `mid` and `plus`
+    (points at reference arc length X, rows) at least `half_turn` apart in X. The surface is quadratic
+    across the width through the three lines, sampled at `across` points and cut into triangles; each
+    sample is measured against its `nearest` allowed triangles by centroid."""
+    u = np.linspace(-1.0, 1.0, across)
+    grid = (mid[:, None, :] + 0.5 * u[None, :, None] * (plus - minus)[:, None, :]
+            + 0.5 * (u ** 2)[None, :, None] * (plus + minus - 2.0 * mid)[:, None, :])
+    n, m = grid.shape[:2]
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(m - 1), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    corners = [(i, j, i + 1, j, i, j + 1), (i + 1, j, i + 1, j + 1, i, j + 1)]
+    tri = np.concatenate([np.stack([grid[r0, c0], grid[r1, c1], grid[r2, c2]], axis=1)
+                          for r0, c0, r1, c1, r2, c2 in corners])
+    tri_x = np.concatenate([0.5 * (X[i] + X[i + 1])] * 2)
+    centroid = tri.mean(axis=1)
+    points = grid.reshape(-1, 3)
+    point_x = np.repeat(X, m)
+    best = math.inf
+    for start in range(0, len(points), 256):
+        p, px = points[start:start + 256], point_x[start:start + 256]
+        d2 = ((p[:, None, :] - centroid[None, :, :]) ** 2).sum(axis=2)
+        d2[np.abs(px[:, None] - tri_x[None, :]) < half_turn] = np.inf
+        k = min(nearest, d2.shape[1])
+        candidates = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        keep = np.isfinite(np.take_along_axis(d2, candidates, axis=1))
+        rows = np.repeat(np.arange(len(p)), k)[keep.ravel()]
+        cols = candidates.ravel()[keep.ravel()]
+        if len(rows):
+            best = min(best, float(_closest_on_triangles(p[rows], tri[cols, 0], tri[cols, 1], tri[cols, 2]).min()))
+    return best

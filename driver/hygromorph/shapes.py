@@ -96,7 +96,8 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
         if out["turns"] > 1.0:
             out["turn_radii"] = turn_radii(frame[["x_mid", "y_mid", "z_mid"]].to_numpy(), axis)
             lines = [frame[[f"x_{n}", f"y_{n}", f"z_{n}"]].to_numpy() for n in ("minus", "mid", "plus")]
-            out["closest_turn_distance"] = closest_turn_distance(X, *lines, math.pi / math.sqrt(omega2))
+            closest = closest_turn_distance(X, *lines, math.pi / math.sqrt(omega2))
+            out["closest_turn_distance"] = closest if math.isfinite(closest) else None
     return out
 
 
@@ -149,7 +150,8 @@ def closest_turn_distance(X: np.ndarray, minus: np.ndarray, mid: np.ndarray, plu
     """Smallest distance between two places of the surface through the lines `minus`, `mid` and `plus`
     (points at reference arc length X, rows) at least `half_turn` apart in X. The surface is quadratic
     across the width through the three lines, sampled at `across` points and cut into triangles; each
-    sample is measured against its `nearest` allowed triangles by centroid."""
+    sample is measured against its `nearest` allowed triangles by centroid. inf when no two places are
+    that far apart."""
     u = np.linspace(-1.0, 1.0, across)
     grid = (mid[:, None, :] + 0.5 * u[None, :, None] * (plus - minus)[:, None, :]
             + 0.5 * (u ** 2)[None, :, None] * (plus + minus - 2.0 * mid)[:, None, :])

@@ -31,7 +31,7 @@ from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # no
 from .schema import SceneError
 from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, relative_humidity, scene_hash, to_toml
 from .estimate import error_estimate, promise_warning
-from .shapes import midline_frame, shape_measures
+from .shapes import frame_closest_turn_distance, midline_frame, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
 TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
@@ -356,6 +356,7 @@ def run_scene(scene: dict[str, Any], out: Path, progress: Callable[[str], None] 
         if written(raw / "lines.csv") and result:
             frame = midline_frame(pd.read_csv(raw / "lines.csv"))
             measures = shape_measures(frame)
+            measures["closest_turn_distance"] = frame_closest_turn_distance(frame, measures)
             write_atomic(out / "midline.csv", frame.to_csv(index=False))
             row = frame.iloc[len(frame) // 2]
             mid_frame = np.array([[row[f"{d}_{a}"] for a in "xyz"] for d in ("d1", "d2", "d3")])

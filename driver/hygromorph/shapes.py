@@ -30,6 +30,7 @@ in the paper's Figs. 3(a), 4(a) and 5(b)).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -78,7 +79,7 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
     out: dict[str, float | bool | None] = {
         "k1": mean["k1"], "k2": mean["k2"], "tau": tau, "width_curvature": mean["width_curvature"],
         "frenet_curvature": kappa, "helix_radius": None, "helix_pitch": None, "turns": None,
-        "axial_width": None, "self_overlap": False, "turn_radii": None, "closest_turn_distance": None,
+        "axial_width": None, "self_overlap": False, "turn_radii": None,
     }
     if omega2 * length ** 2 > 1e-6:  # bent or twisted: a (possibly degenerate) helix
         out["helix_radius"] = kappa / omega2
@@ -95,9 +96,6 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
         out["self_overlap"] = bool(out["turns"] > 1.0 and out["helix_pitch"] < out["axial_width"])
         if out["turns"] > 1.0:
             out["turn_radii"] = turn_radii(frame[["x_mid", "y_mid", "z_mid"]].to_numpy(), axis)
-            lines = [frame[[f"x_{n}", f"y_{n}", f"z_{n}"]].to_numpy() for n in ("minus", "mid", "plus")]
-            closest = closest_turn_distance(X, *lines, math.pi / math.sqrt(omega2))
-            out["closest_turn_distance"] = closest if math.isfinite(closest) else None
     return out
 
 
@@ -116,6 +114,18 @@ def turn_radii(midline: np.ndarray, axis: np.ndarray) -> list[float]:
     turn = np.floor(np.abs(angle - angle[0]) / (2.0 * math.pi)).astype(int)
     radius = np.hypot(u - a, v - b)
     return [float(radius[turn == k].mean()) for k in range(turn.max() + 1) if np.any(turn == k)]
+
+
+def frame_closest_turn_distance(frame: pd.DataFrame, measures: dict[str, Any]) -> float | None:
+    """closest_turn_distance of a run's final lines (strips of more than one turn, else None), half a
+    turn being that of the helix of `measures` (shape_measures). Kept out of shape_measures, which
+    the transient runs call at every step for their curvatures: it costs about 0.4 s."""
+    if not measures.get("turns") or measures["turns"] <= 1.0:
+        return None
+    omega = math.hypot(measures["frenet_curvature"], measures["tau"])
+    lines = [frame[[f"x_{n}", f"y_{n}", f"z_{n}"]].to_numpy() for n in ("minus", "mid", "plus")]
+    closest = closest_turn_distance(frame["X"].to_numpy(), *lines, math.pi / omega)
+    return closest if math.isfinite(closest) else None
 
 
 def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

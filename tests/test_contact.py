@@ -143,7 +143,10 @@ def test_the_smooth_contact_carries_the_exact_uniform_pressure_where_its_kernel_
     only the triangles around it, so the formulation is exact there. Every interface vertex carries
     the traction the held faces carry, to round-off, and Newton converges quadratically (the
     mid-surface formulation stalls here at a relative residual of 4e-5: docs/contact.md)."""
-    value = run_patch(tmp_path, ["-hm_contact_formulation", "smooth", "-hm_check_smooth_radius", "0.6"])
+    # (a kernel this narrow weighs a point over the interface as little as 0.1, so the surface's
+    # fade is set below that: at the default fade, 1, the narrow kernel would fade the blocks out)
+    value = run_patch(tmp_path, ["-hm_contact_formulation", "smooth", "-hm_check_smooth_radius", "0.6",
+                                 "-hm_check_smooth_fade", "0.1"])
     assert_uniform_applied_pressure(value)
     assert value["newton_iterations"] <= 10
 
@@ -238,7 +241,8 @@ def test_a_coil_with_the_smooth_contact_lies_inside_itself_without_overlap(tmp_p
     clearance instead of passing through it. No point over another part's surface is deeper than
     1 % of the thickness (the issue's bound), and the inner part's mean radius is smaller by more
     than a quarter of a thickness (half a thickness on 24 Dec; without the contact it is 0.01 mm
-    larger: the last part passes through the first). Points that meet another part beyond its rim
+    larger: the last part passes through the first), and no two places half a turn apart along
+    the strip are closer than the thickness less 1 %. Points that meet another part beyond its rim
     are reported apart."""
     from hygromorph.run import run_scene
     from hygromorph.scene import apply_overrides, load_scene_file, resolve
@@ -253,3 +257,7 @@ def test_a_coil_with_the_smooth_contact_lies_inside_itself_without_overlap(tmp_p
     radii = summary["turn_radii"]
     assert len(radii) == 2
     assert radii[0] - radii[1] >= 0.25 * THICKNESS, "the last part lies inside the first"
+    # the same bound from the sampled lines, a separate code path that sees rims and the clamped
+    # end too: the interfaces of parts half a turn apart are at least the layers' thickness apart,
+    # less 1 % (the sampling's chords bias this low, by about 0.002 thicknesses here)
+    assert summary["closest_turn_distance"] >= 0.99 * THICKNESS

@@ -234,13 +234,13 @@ COIL_15MM = ["geometry.length=0.015", 'contact.self="on"', 'contact.formulation=
 THICKNESS = 2e-4  # fig5b's strip, m
 
 
-@pytest.mark.cost(140)
+@pytest.mark.cost(70)
 def test_a_coil_with_the_smooth_contact_lies_inside_itself_without_overlap(tmp_path):
     """Fig. 5(b) on a 15 mm strip at draft (1.3 turns) with the smooth contact: the load path and the
     full-load solve converge, and the last part of the coil lies inside the first at the layers'
     clearance instead of passing through it. No point over another part's surface is deeper than
     1 % of the thickness (the issue's bound), and the inner part's mean radius is smaller by more
-    than a quarter of a thickness (half a thickness on 24 Dec; without the contact it is 0.01 mm
+    than a quarter of a thickness (0.94 of a thickness on 24 Dec; without the contact it is 0.01 mm
     larger: the last part passes through the first), and no two places half a turn apart along
     the strip are closer than the thickness less 1 %. Points that meet another part beyond its rim
     are reported apart."""

@@ -261,3 +261,4 @@ def test_a_coil_with_the_smooth_contact_lies_inside_itself_without_overlap(tmp_p
     # end too: the interfaces of parts half a turn apart are at least the layers' thickness apart,
     # less 1 % (the sampling's chords bias this low, by about 0.002 thicknesses here)
     assert summary["closest_turn_distance"] >= 0.99 * THICKNESS
+    assert not summary["self_overlap"], "with the contact the measured distance judges, not the pitch"

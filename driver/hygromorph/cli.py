@@ -119,7 +119,7 @@ SUMMARY_GROUPS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("helix_pitch", "rise per turn along the helix axis"),
         ("turns", "turns of the mid-line about the helix axis"),
         ("axial_width", "span of the strip along the helix axis"),
-        ("self_overlap", "successive turns pass through each other (no contact)"),
+        ("self_overlap", "successive turns pass through each other"),
         ("turn_radii", "each turn's mean distance from the helix axis"),
         ("closest_turn_distance", "least distance between the interface at places half a turn apart or more"),
         ("elastic_energy", "stored elastic energy"),

@@ -188,6 +188,42 @@ MIRROR = ["-hm_layers_top_fiber_angle", "0", "-hm_load_lambda_par", "1.02", "-hm
           "-hm_solver_update", "additive"]
 
 
+def curved_depth_errors(tmp_path, radius: float, cell: float, side: int, depth: float) -> pd.DataFrame:
+    """contact_curved.edp: a turn one clearance less `depth` out (side 1) or in (-1) from a cylinder
+    of `radius` thicknesses, the curvature across square cells of `cell` thicknesses, turned across
+    one cell in 8 steps. Per step and point of the turn: its groups in contact and the depth found
+    less the exact one (of the deepest group), in thicknesses."""
+    rows = []
+    for k in range(9):
+        out = tmp_path / f"curved-{radius}-{cell}-{side}-{depth}-{k}.csv"
+        run_check("checks/contact_curved.edp", ["-hm_contact_formulation", "smooth", "-hm_check_out", str(out),
+                                                "-hm_check_radius", str(radius), "-hm_check_angle", "90",
+                                                "-hm_check_cell_x", str(cell), "-hm_check_cell_y", str(cell),
+                                                "-hm_check_side", str(side), "-hm_check_shift", str(cell * k / 8),
+                                                "-hm_check_depth", str(depth)], tmp_path)
+        pairs = pd.read_csv(out)
+        turn = pairs[pairs["slave_Y"] > pairs["facet_Y"]]
+        groups = turn.groupby(["slave_X", "slave_Y"])["depth"].agg(["size", "max"])
+        rows.append(pd.DataFrame({"step": k, "groups": groups["size"], "error": groups["max"] - depth}))
+    return pd.concat(rows)
+
+
+@pytest.mark.cost(30)
+@pytest.mark.parametrize("side", [1, -1])
+def test_on_a_mesh_that_resolves_the_coil_the_smooth_surface_finds_the_depth_within_its_band(tmp_path, side):
+    """A turn lying on (side 1) or under (-1) a cylinder of fig5b's coil radius, 8 thicknesses,
+    meshed as the contact sees it (the P1 sub-mesh through the P3 nodes) with cells of 2.08
+    thicknesses (fig5b on 40 x 4 elements): as the turn slides across a cell, every one of its 16
+    points is in contact once, at the exact depth to within the smoothed penalty's band (0.05),
+    at depths 0.1 and 0.3. (At draft's cells, 4.17 thicknesses or 30 degrees of the turn, it is
+    not: docs/contact.md, "The smooth surface on a coarse, curved mesh".)"""
+    for depth in (0.1, 0.3):
+        table = curved_depth_errors(tmp_path, 8.0, 2.08, side, depth)
+        assert len(table) == 9 * 16, "every point of the turn is in contact at every step"
+        assert (table["groups"] == 1).all(), "once: no second group from the same turn's far triangles"
+        assert table["error"].abs().max() < 0.05, f"depth {depth}"
+
+
 def run_mirror_pair_and_plane(tmp_path, extra: list[str]) -> tuple[pd.Series, pd.Series]:
     """contact_mirror.edp's pair and its one strip on the plane, each converged with its tips
     pressing (at least 3 pairs): their name -> value rows."""

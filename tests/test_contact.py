@@ -208,7 +208,7 @@ def curved_depth_errors(tmp_path, radius: float, cell: float, side: int, depth: 
     return pd.concat(rows)
 
 
-@pytest.mark.cost(30)
+@pytest.mark.cost(12)
 @pytest.mark.parametrize("side", [1, -1])
 def test_on_a_mesh_that_resolves_the_coil_the_smooth_surface_finds_the_depth_within_its_band(tmp_path, side):
     """A turn lying on (side 1) or under (-1) a cylinder of fig5b's coil radius, 8 thicknesses,

@@ -207,8 +207,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "triangles, so that a point's force does not jump from one triangle to the next (docs/contact.md)",
                            choices=("faces", "midsurface", "smooth")),
         "max_iterations": Key(int, 60, "", "Newton iterations per load step with the contact on (or "
-                              "solver.max_iterations if larger): a step whose parts slide on one another takes many "
-                              "short, damped corrections", low=1, high=10000),
+                              "solver.max_iterations if larger), and of a nested run's full-load solve on the final "
+                              "discretisation (or solver.final_max_iterations if larger): a step whose parts slide on "
+                              "one another takes many short, damped corrections", low=1, high=10000),
         "offset": positive(0.05, "", "midsurface and smooth: parts touch this many strip thicknesses apart (their layers' "
                            "thicknesses plus this)", high=1.0),
     },

@@ -114,7 +114,6 @@ def path_outputs(raw: Path, result: dict[str, float]) -> dict[str, Any] | None:
             "twist": measures["tau"]}
 
 
-
 # A strip's turns pass through each other when two places of its interface half a turn apart or
 # more are closer than the layers' thickness, less the 1 % the contact is held to.
 OVERLAP_TOLERANCE = 0.01
@@ -129,6 +128,7 @@ def self_overlap(measures: dict[str, Any], scene: dict[str, Any], contact_on: bo
     distance = measures.get("closest_turn_distance")
     thickness = scene["geometry"]["thickness_top"] + scene["geometry"]["thickness_bottom"]
     return distance is not None and distance < (1.0 - OVERLAP_TOLERANCE) * thickness
+
 
 def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any],
               mode: str = "steady", path: dict[str, Any] | None = None) -> dict[str, Any]:

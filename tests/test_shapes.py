@@ -109,14 +109,14 @@ def test_closest_turn_distance_of_a_roll_is_its_step_and_of_a_ribbon_helix_the_g
 
 
 def test_with_the_contact_on_self_overlap_is_the_measured_distance_between_turns_not_the_pitch():
-    """run.self_overlap: without the contact a pitch below the axial width is an overlap (every turn
+    """shapes.self_overlap: without the contact a pitch below the axial width is an overlap (every turn
     at the helix radius); with it the turns lie on one another, and only places half a turn apart
     closer than the layers' thickness less 1 % are."""
-    from hygromorph.run import self_overlap
+    from hygromorph.shapes import self_overlap
 
-    scene = {"geometry": {"thickness_top": 1e-4, "thickness_bottom": 1e-4}}
+    thickness = 2e-4
     pitch_says_overlap = {"self_overlap": True, "closest_turn_distance": 2.1e-4}
-    assert self_overlap(pitch_says_overlap, scene, contact_on=False)
-    assert not self_overlap(pitch_says_overlap, scene, contact_on=True)
-    assert self_overlap({"self_overlap": True, "closest_turn_distance": 1.97e-4}, scene, contact_on=True)
-    assert not self_overlap({"self_overlap": False, "closest_turn_distance": 0.0}, scene, contact_on=True)
+    assert self_overlap(pitch_says_overlap, thickness, contact_on=False)
+    assert not self_overlap(pitch_says_overlap, thickness, contact_on=True)
+    assert self_overlap({"self_overlap": True, "closest_turn_distance": 1.97e-4}, thickness, contact_on=True)
+    assert not self_overlap({"self_overlap": False, "closest_turn_distance": 0.0}, thickness, contact_on=True)

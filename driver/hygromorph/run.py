@@ -31,7 +31,7 @@ from .outdir import OutputError, copy_atomic, prepare_output, write_atomic  # no
 from .schema import SceneError
 from .scene import freefem_arguments, path_mesh_counts, path_mesh_differs, relative_humidity, scene_hash, to_toml
 from .estimate import error_estimate, promise_warning
-from .shapes import frame_closest_turn_distance, midline_frame, shape_measures
+from .shapes import frame_closest_turn_distance, midline_frame, self_overlap, shape_measures
 
 SCRIPTS = {1: "steady-p1.edp", 2: "steady.edp", 3: "steady-p3.edp"}
 TRANSIENT_SCRIPTS = {2: "transient.edp", 3: "transient-p3.edp"}
@@ -114,22 +114,6 @@ def path_outputs(raw: Path, result: dict[str, float]) -> dict[str, Any] | None:
             "twist": measures["tau"]}
 
 
-# A strip's turns pass through each other when two places of its interface half a turn apart or
-# more are closer than the layers' thickness, less the 1 % the contact is held to.
-OVERLAP_TOLERANCE = 0.01
-
-
-def self_overlap(measures: dict[str, Any], scene: dict[str, Any], contact_on: bool) -> bool:
-    """Whether successive turns pass through each other. Without the contact every turn has the
-    helix's radius, and a pitch below the strip's axial width is an overlap (shapes.py). With it the
-    turns lie on one another, the pitch says nothing, and closest_turn_distance judges."""
-    if not contact_on or not measures["self_overlap"]:
-        return bool(measures["self_overlap"])
-    distance = measures.get("closest_turn_distance")
-    thickness = scene["geometry"]["thickness_top"] + scene["geometry"]["thickness_bottom"]
-    return distance is not None and distance < (1.0 - OVERLAP_TOLERANCE) * thickness
-
-
 def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[str, Any], run_info: dict[str, Any],
               mode: str = "steady", path: dict[str, Any] | None = None) -> dict[str, Any]:
     """summary.json from FreeFEM's result.csv (`result`), the shape `measures` and the run's facts; `path`: the
@@ -159,7 +143,8 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             "helix_pitch": measures["helix_pitch"],
             "turns": measures["turns"],
             "axial_width": measures["axial_width"],
-            "self_overlap": self_overlap(measures, scene, bool(result.get("contact_on"))),
+            "self_overlap": self_overlap(measures, scene["geometry"]["thickness_top"] + scene["geometry"]["thickness_bottom"],
+                                         bool(result.get("contact_on"))),
             "turn_radii": measures.get("turn_radii"),
             "closest_turn_distance": measures.get("closest_turn_distance"),
         })

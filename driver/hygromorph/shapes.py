@@ -99,6 +99,22 @@ def shape_measures(frame: pd.DataFrame) -> dict[str, float | None]:
     return out
 
 
+# A strip's turns pass through each other when two places of its interface half a turn apart or
+# more are closer than the layers' thickness, less the 1 % the contact is held to.
+OVERLAP_TOLERANCE = 0.01
+
+
+def self_overlap(measures: dict[str, Any], thickness: float, contact_on: bool) -> bool:
+    """Whether successive turns pass through each other. Without the contact every turn has the
+    helix's radius, and a pitch below the strip's axial width is an overlap (shape_measures). With
+    it the turns lie on one another, the pitch says nothing, and closest_turn_distance judges
+    (`thickness`: both layers')."""
+    if not contact_on or not measures["self_overlap"]:
+        return bool(measures["self_overlap"])
+    distance = measures.get("closest_turn_distance")
+    return distance is not None and distance < (1.0 - OVERLAP_TOLERANCE) * thickness
+
+
 def turn_radii(midline: np.ndarray, axis: np.ndarray) -> list[float]:
     """Mean distance of each turn of `midline` (points from the clamp on) from the axis `axis` (a
     unit vector) through the centre of the best-fitting circle of the mid-line seen along it."""

@@ -23,7 +23,6 @@ from typing import Any
 from . import __version__
 from .outdir import prepare_output
 from .regression import CASES
-from .render import Panel, caption_lines, field_of, render_panels
 from .scene import apply_overrides, load_scene_file, resolve, scene_hash
 
 
@@ -97,6 +96,8 @@ def ensure_run(name: str, quality: str | None, runs: Path,
 def make_figure(figure: Figure, quality: str | None, runs: Path, out: Path,
                 say: Callable[[str], None] = lambda text: None) -> Path:
     """Runs (or reuses) a figure's scenes and writes OUT/<figure>.png."""
+    from .render import Panel, caption_lines, field_of, render_panels  # matplotlib: only when drawing
+
     if figure.times:
         return make_series_figure(figure, quality, runs, out, say)
     panels = []
@@ -118,6 +119,8 @@ def make_series_figure(figure: Figure, quality: str | None, runs: Path, out: Pat
                        say: Callable[[str], None] = lambda text: None) -> Path:
     """A transient figure: the saved states of one run nearest to the figure's times, in one box."""
     import pandas as pd
+
+    from .render import Panel, field_of, render_panels
 
     scene_name = figure.panels[0][0]
     scene, summary, folder = ensure_run(scene_name, quality, runs, say)

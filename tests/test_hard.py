@@ -1,6 +1,6 @@
 """Hard cases stay numerically stable: they converge, with finite outputs, and say what they did.
 
-The cases are the scenes of cases/hard/ at draft quality. `make check` runs twelve of them
+The cases are the scenes of cases/hard/ at draft quality. `make check` runs eleven of them
 (IN_CHECK); `make hard` runs every case at draft and standard quality and fails when one does
 not converge or moves between the two levels by more than its tolerance
 (hygromorph.hard.MOVE_TOLERANCE). The table of the last full run is in the README.
@@ -14,16 +14,16 @@ import pytest
 
 from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
 
-pytestmark = pytest.mark.cost(170)  # CPU s of the twelve draft runs, one at a time (17 Dec): queued early under xdist
+pytestmark = pytest.mark.cost(180)  # CPU s of the eleven draft runs (24 Dec): queued early under xdist
 
-# Twelve of the fourteen cases: the thin, narrow and long strips, the thickness ratios, the wide
-# barrel, strong anisotropy, strong drying and wetting, the stiff and the soft passive layer, and
-# the ramp 100 times faster than Fig. 6 (quasi-static). `drying-strong` joined on 17 Dec, when
-# the mixed Newton (hm_newton.idp) halved its iterations (23 CPU s at draft). Left to `make hard`
-# to keep make check within its 15 minutes on 2 cores in the machine's slower hours (2.7 times
-# slower than on 17 Dec, when all fourteen took 7:01): the two coupled transient ones, `step`
-# and `diffusion-slow` (143 and 104 coupled Newton iterations, 147 and 105 CPU s at draft).
-IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "barrel-wide", "narrow", "anisotropy-strong", "passive-stiff",
+# Eleven of the fourteen cases: the thin, narrow and long strips, the thickness ratios, strong
+# anisotropy, strong drying and wetting, the stiff and the soft passive layer, and the ramp 100
+# times faster than Fig. 6 (quasi-static). Left to `make hard`, to keep make check within its 15
+# minutes on 2 cores in the machine's slower hours: the two coupled transient ones, `step` and
+# `diffusion-slow` (143 and 104 coupled Newton iterations, 147 and 105 CPU s at draft), and since
+# 24 Dec `barrel-wide`, 98 of the twelve draft cases' 275 CPU s (8 load steps, 42 iterations: the
+# reduced start cannot see a clamp-driven barrel). The draft regression keeps fig3c's barrel.
+IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "narrow", "anisotropy-strong", "passive-stiff",
             "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
 
 

@@ -152,7 +152,7 @@ def summarize(scene: dict[str, Any], result: dict[str, float], measures: dict[st
             summary.setdefault("warnings", []).append(
                 f"self-overlap: {measures['turns']:.2f} turns with pitch {1e3 * measures['helix_pitch']:.2f} mm below the "
                 f"strip's axial width {1e3 * measures['axial_width']:.2f} mm; the turns pass through each other "
-                "(the model has no contact)")
+                "(contact.self is off)")
     for key in ("dofs", "path_dofs", "element_order", "nested", "load_steps", "rejected_steps",
                 "newton_iterations_path", "newton_iterations_final", "factorizations"):
         if key in result:

@@ -24,8 +24,8 @@ It does not use the contact's own gap, so it checks min_gap: with the contact, t
 lie about the clearance apart (the two layers' thicknesses plus contact.offset); without it,
 turns that pass through each other give about 0.
 Self-overlap: the strip spans W |d1 . e| along the helix axis e; with more than one turn and a
-pitch below that span, successive turns pass through each other (the model has no contact, as
-in the paper's Figs. 3(a), 4(a) and 5(b)).
+pitch below that span, successive turns pass through each other (without the contact, as in the
+paper's Figs. 3(a), 4(a) and 5(b)).
 """
 from __future__ import annotations
 

@@ -93,7 +93,8 @@ bench: setup
 	$(VENV)/bin/python -m hygromorph.bench --out bench$(if $(LADDER),/$(LADDER)) $(if $(LADDER),--ladder $(LADDER))
 
 # The hard cases of cases/hard/ at draft and standard quality into results/hard/hard.csv; fails when
-# one does not converge or moves between the two levels by more than its stated tolerance. make check
+# one does not converge, moves between the two levels by more than its stated tolerance, or (with the
+# self-contact) enters itself deeper than 1 % of its thickness. make check
 # runs the cheapest of them (tests/test_hard.py). Hours on 2 cores; resumable (rerun it).
 .PHONY: hard
 hard: setup

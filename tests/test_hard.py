@@ -12,7 +12,9 @@ import math
 
 import pytest
 
-from hygromorph.hard import HARD, MOVE_TOLERANCE, hard_cases, run_hard
+import pandas as pd
+
+from hygromorph.hard import HARD, LEVELS, MOVE_TOLERANCE, case_points, hard_cases, overlapping, run_hard
 
 pytestmark = pytest.mark.cost(180)  # CPU s of the eleven draft runs (24 Dec): queued early under xdist
 
@@ -40,6 +42,20 @@ def test_every_shipped_hard_case_has_a_move_tolerance_and_a_description():
     assert names == set(MOVE_TOLERANCE), "each case in cases/hard states how far it may move between mesh levels"
     for path in hard_cases(HARD):
         assert "description" in path.read_text(), path.name
+
+
+def test_the_contact_coils_run_at_draft_only_and_with_the_smooth_contact():
+    files = [HARD / f"{case}.toml" for case in LEVELS]
+    triples = case_points(files, ["draft", "standard"], [])
+    assert {(case, quality) for case, quality, _ in triples} == {(case, "draft") for case in LEVELS}
+    for _, _, point in triples:
+        assert point.scene["contact"]["self"] == "on" and point.scene["contact"]["formulation"] == "smooth"
+
+
+def test_a_contact_run_deeper_than_one_percent_of_the_thickness_fails_make_hard():
+    table = pd.DataFrame({"case": ["a", "b", "c"], "min_gap_m": [-1.9e-6, -2.1e-6, float("nan")],
+                          "thickness_m": [2e-4, 2e-4, 2e-4]})
+    assert list(overlapping(table)["case"]) == ["b"]
 
 
 @pytest.mark.parametrize("case", IN_CHECK)

@@ -18,7 +18,7 @@ from hygromorph.hard import HARD, LEVELS, MOVE_TOLERANCE, case_points, hard_case
 
 pytestmark = pytest.mark.cost(180)  # CPU s of the eleven draft runs (24 Dec): queued early under xdist
 
-# Eleven of the fourteen cases: the thin, narrow and long strips, the thickness ratios, strong
+# Eleven of the fifteen cases: the thin, narrow and long strips, the thickness ratios, strong
 # anisotropy, strong drying and wetting, the stiff and the soft passive layer, and the ramp 100
 # times faster than Fig. 6 (quasi-static). Left to `make hard`, to keep make check within its 15
 # minutes on 2 cores in the machine's slower hours: the two coupled transient ones, `step` and

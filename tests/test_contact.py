@@ -27,7 +27,7 @@ def test_contact_residual_and_tangent_are_the_derivatives_of_the_penalty_energy(
     the energy and of the residual along a smooth direction agree with the residual and the
     tangent to O(h^2), down to round-off, with the same pairs in contact on both sides."""
     out = tmp_path / "c.csv"
-    run_check(CHECKS[order], ["-hm_check_out", str(out)], tmp_path)
+    run_check(CHECKS[order], ["-hm_check_out", str(out), "-hm_contact_formulation", "faces"], tmp_path)
     table = pd.read_csv(out).set_index("h")
     assert table["active_pairs"].min() >= 10, "the check must have contacts to check"
     assert 0.1 < table["max_depth"].iloc[0] < 0.3, "the boxes enter each other by about the depth imposed"
@@ -105,7 +105,8 @@ PATCH = ["-hm_layers_top_model", "passive", "-hm_layers_top_shear_modulus", "50e
 def run_patch(tmp_path, extra: list[str]) -> pd.Series:
     """contact_patch.edp with its options and `extra`: its name -> value rows."""
     out = tmp_path / "patch.csv"
-    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out)] + extra, tmp_path)
+    run_check("checks/contact_patch.edp", PATCH + ["-hm_check_out", str(out), "-hm_contact_formulation", "faces"] + extra,
+              tmp_path)
     return pd.read_csv(out).set_index("name")["value"]
 
 
@@ -184,8 +185,11 @@ def test_auto_contact_on_a_strip_that_never_enters_itself_changes_nothing(tmp_pa
     assert runs["auto"]["tip_displacement"] == pytest.approx(runs["off"]["tip_displacement"], rel=1e-9, abs=1e-12)
 
 
+# (the faces and mid-surface formulations' path: steps solved to 1e-6 and cut after 60 iterations,
+# not the smooth formulation's looser path and long slides that contact.path_tolerance and
+# contact.max_iterations default to)
 MIRROR = ["-hm_layers_top_fiber_angle", "0", "-hm_load_lambda_par", "1.02", "-hm_solver_predictor", "secant",
-          "-hm_solver_update", "additive"]
+          "-hm_solver_update", "additive", "-hm_contact_path_tolerance", "1e-6", "-hm_contact_max_iterations", "60"]
 
 
 def curved_depth_errors(tmp_path, radius: float, cell: float, side: int, depth: float) -> pd.DataFrame:
@@ -230,7 +234,8 @@ def run_mirror_pair_and_plane(tmp_path, extra: list[str]) -> tuple[pd.Series, pd
     values = {}
     for mode in ("pair", "plane"):
         out = tmp_path / f"{mode}.csv"
-        run_check("checks/contact_mirror.edp", MIRROR + extra + ["-hm_check_mode", mode, "-hm_check_out", str(out)], tmp_path)
+        run_check("checks/contact_mirror.edp", MIRROR + ["-hm_contact_formulation", "faces"] + extra
+                  + ["-hm_check_mode", mode, "-hm_check_out", str(out)], tmp_path)
         values[mode] = pd.read_csv(out).set_index("name")["value"]
         assert values[mode]["converged"] == 1, mode
         assert values[mode]["pairs"] >= 3, f"{mode}: the tips press"
@@ -264,9 +269,9 @@ def test_the_midsurface_contact_finds_a_reflected_strips_interface_and_matches_t
     assert pair["contact_force"] == pytest.approx(plane["contact_force"], rel=1e-2)
 
 
-# the scene's overrides, as on the command line (docs/contact.md, "Status")
-COIL_15MM = ["geometry.length=0.015", 'contact.self="on"', 'contact.formulation="smooth"', "solver.path_tolerance=1e-4",
-             "contact.max_iterations=400", 'mesh.quality="draft"']
+# the scene's overrides, as on the command line (docs/contact.md, "Status"): the contact's defaults
+# are the smooth formulation, its looser path and its iterations
+COIL_15MM = ["geometry.length=0.015", 'contact.self="on"', 'mesh.quality="draft"']
 THICKNESS = 2e-4  # fig5b's strip, m
 
 

@@ -200,16 +200,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             high=1e6),
         "exclusion": positive(3.0, "", "surface points closer than this many strip thicknesses in the reference "
                               "configuration are not tested against each other", high=1e3),
-        "formulation": Key(str, "faces", doc="faces: the outer faces' points against their facets (sharp edges: "
+        "formulation": Key(str, "smooth", doc="smooth: the layers' interface seen as a smooth surface through its "
+                           "triangles, the layers' thicknesses as the clearance, so that a point's force does not jump "
+                           "from one triangle to the next (the one that closes the coils); faces: the outer faces' points "
+                           "against their facets (sharp edges: "
                            "an edge meeting an edge head-on stops the path); midsurface: the layers' interface against "
                            "itself, the layers' thicknesses as the clearance and its rims rounded, so that edges and "
-                           "tips slide over one another; smooth: the same interface seen as a smooth surface through its "
-                           "triangles, so that a point's force does not jump from one triangle to the next (docs/contact.md)",
-                           choices=("faces", "midsurface", "smooth")),
-        "max_iterations": Key(int, 60, "", "Newton iterations per load step with the contact on (or "
+                           "tips slide over one another (docs/contact.md)",
+                           choices=("smooth", "faces", "midsurface")),
+        "max_iterations": Key(int, 2000, "", "Newton iterations per load step with the contact on (or "
                               "solver.max_iterations if larger), and of a nested run's full-load solve on the final "
-                              "discretisation (or solver.final_max_iterations if larger): a step whose parts slide on "
-                              "one another takes many short, damped corrections", low=1, high=10000),
+                              "discretisation (or solver.final_max_iterations if larger): a coil's full-load step is a "
+                              "slide of its turns on one another, 57 to 776 trust-region iterations at draft "
+                              "(docs/contact.md)", low=1, high=10000),
+        "path_tolerance": Key(float, 1e-4, "", "Newton tolerance on the intermediate load steps while the contact "
+                              "is on (instead of solver.path_tolerance): they only set a coil's turns in order, and the "
+                              "full-load step slides them into place (docs/contact.md)", low=1e-14, high=1e-2),
         "offset": positive(0.05, "", "midsurface and smooth: parts touch this many strip thicknesses apart (their layers' "
                            "thicknesses plus this)", high=1.0),
     },
@@ -303,7 +309,7 @@ HASH_NEUTRAL_KEYS: tuple[tuple[str, str], ...] = (("mesh", "path_elements_length
                                                   ("solver", "mu_stabilisation"), ("contact", "self"),
                                                   ("contact", "penalty"), ("contact", "exclusion"),
                                                   ("contact", "formulation"), ("contact", "offset"),
-                                                  ("contact", "max_iterations"))
+                                                  ("contact", "max_iterations"), ("contact", "path_tolerance"))
 
 # Largest in-plane element size over the layer thickness that P2 elements take without locking
 # or ill-conditioning getting out of hand.

@@ -18,14 +18,14 @@ from hygromorph.hard import HARD, LEVELS, MOVE_TOLERANCE, case_points, hard_case
 
 pytestmark = pytest.mark.cost(180)  # CPU s of the eleven draft runs (24 Dec): queued early under xdist
 
-# Eleven of the fifteen cases: the thin, narrow and long strips, the thickness ratios, strong
+# Eleven of the sixteen cases: the thin, narrow and long strips, the thickness ratios, strong
 # anisotropy, strong drying and wetting, the stiff and the soft passive layer, and the ramp 100
 # times faster than Fig. 6 (quasi-static). Left to `make hard`, to keep make check within its 15
 # minutes on 2 cores in the machine's slower hours: the two coupled transient ones, `step` and
 # `diffusion-slow` (143 and 104 coupled Newton iterations, 147 and 105 CPU s at draft), and since
 # 24 Dec `barrel-wide`, 98 of the twelve draft cases' 275 CPU s (8 load steps, 42 iterations: the
 # reduced start cannot see a clamp-driven barrel). The draft regression keeps fig3c's barrel. And
-# fig5b-contact, 700 CPU s; make check's contact coil is test_contact.py's 15 mm fig5b strip.
+# the contact coils, 700 and 1 800 CPU s; make check's is test_contact.py's 15 mm fig5b strip.
 IN_CHECK = ("thin", "thickness-1-10", "thickness-10-1", "narrow", "anisotropy-strong", "passive-stiff",
             "passive-soft", "roll-long", "drying-strong", "wetting-strong", "ramp-fast")
 

@@ -44,16 +44,17 @@ COLUMNS = ("case", "quality", "kind", "converged", "steps", "rejected_steps", "n
 # the draft mesh has 4 elements per turn.
 MOVE_TOLERANCE: dict[str, float] = {
     "anisotropy-strong": 0.1, "barrel-wide": 0.3, "diffusion-slow": 0.1, "drying-strong": 0.1, "fig5b-contact": 0.3,
-    "narrow": 0.1, "passive-soft": 0.1, "passive-stiff": 0.1, "ramp-fast": 0.1, "roll-long": 0.3, "step": 0.1,
+    "narrow": 0.1, "passive-soft": 0.1, "passive-stiff": 0.1, "ramp-fast": 0.1, "roll-long": 0.3,
+    "roll-long-contact": 0.3, "step": 0.1,
     "thickness-1-10": 0.1, "thickness-10-1": 0.1, "thin": 0.1, "wetting-strong": 0.1,
 }
 
 
-# The levels a case runs at, when not every level asked for. The self-contact coil runs at draft
-# only: there it takes about a quarter of an hour (docs/contact.md), and standard's nested run
+# The levels a case runs at, when not every level asked for. The self-contact coils run at draft
+# only: there they take a quarter and half an hour (docs/contact.md), and standard's nested run
 # does not close yet: its full-load solve on the finer mesh slides the coil again. With one level
-# it has no move between levels, and the tolerance above stands for when it gets a second.
-LEVELS: dict[str, tuple[str, ...]] = {"fig5b-contact": ("draft",)}
+# they have no move between levels, and the tolerance above stands for when they get a second.
+LEVELS: dict[str, tuple[str, ...]] = {"fig5b-contact": ("draft",), "roll-long-contact": ("draft",)}
 # A contact case fails when a point enters another part of the strip deeper than this fraction of
 # the strip's thickness (min_gap below -1 %, issue 24's criterion)
 CONTACT_DEPTH_TOLERANCE = 0.01

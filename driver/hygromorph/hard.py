@@ -36,8 +36,8 @@ from .sweep import FolderLock, Point, ProgressLine, plan, run_points, write_csv
 REPO = Path(__file__).resolve().parents[2]
 HARD = REPO / "cases" / "hard"
 COLUMNS = ("case", "quality", "kind", "converged", "steps", "rejected_steps", "newton_iterations", "wall_s",
-           "tip_ux_m", "tip_uy_m", "tip_uz_m", "turns", "min_gap_m", "thickness_m", "moved", "turns_moved", "move_tolerance", "warnings", "error",
-           "folder")
+           "tip_ux_m", "tip_uy_m", "tip_uz_m", "turns", "min_gap_m", "thickness_m", "moved", "turns_moved",
+           "move_tolerance", "warnings", "error", "folder")
 # How far the tip may move between two mesh levels (relative to the finer level's |tip|), stated
 # before the runs: 10 %, and 30 % for the clamp-driven barrels (fig3c's draft tip is 20 % off
 # its fine value: the clamp's stiff zone converges slowest) and the coils past 4 turns, where

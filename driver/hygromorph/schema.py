@@ -211,7 +211,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_iterations": Key(int, 2000, "", "Newton iterations per load step with the contact on (or "
                               "solver.max_iterations if larger), and of a nested run's full-load solve on the final "
                               "discretisation (or solver.final_max_iterations if larger): a coil's full-load step is a "
-                              "slide of its turns on one another, 57 to 776 trust-region iterations at draft "
+                              "slide of its turns on one another, hundreds of trust-region iterations at draft "
                               "(docs/contact.md)", low=1, high=10000),
         "path_tolerance": Key(float, 1e-4, "", "Newton tolerance on the intermediate load steps while the contact "
                               "is on (instead of solver.path_tolerance): they only set a coil's turns in order, and the "
